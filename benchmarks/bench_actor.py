@@ -1,4 +1,4 @@
-"""Actor calibration from video landmarks (:func:`solver.actor_video.fit_actor_from_landmarks`).
+"""Actor calibration from video landmarks (:func:`solver.actor.calibration.fit_actor_from_landmarks`).
 
     /work/main/.venv/bin/python benchmarks/bench_actor.py [--frames N] [--seeds 0 1 2 3 4]
         [--performer-rig actor.npz ...] [--skip-real] [--skip-timing]
@@ -9,7 +9,7 @@
    expressions either kept ("kept") or carried by the field's local Jacobian ("warped": the deltas
    of a face whose shape differs, to first order); ``--performer-rig`` adds given rigs (e.g. ICT
    fitted to the james scan). Each performer is driven by the test take's weights (alex_rom_4,
-   ``solver.bench``: ``take_weights``, ``head_motion``, ``render_landmarks``, ``add_noise``
+   ``solver.commands.bench_cmd``: ``take_weights``, ``head_motion``, ``render_landmarks``, ``add_noise``
    σ = 2 px + 2 % outliers of 10 px) and solved by the tracker (jaw_mode "fixed": the synthetic
    landmarks are fixed vertices) with the facecap default prior trained on alex_rom_3 + JMTechArt:
    (a) the generic rig, (b) the actor rig fitted on that take's landmarks, (c) the true performer
@@ -36,12 +36,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from solver import bench  # noqa: E402
-from solver.actor_video import fit_actor_from_landmarks, track_take  # noqa: E402
+from solver.commands import bench_cmd as bench  # noqa: E402
+from solver.actor.calibration import fit_actor_from_landmarks, track_take  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.prior import KDEPrior, make_prior  # noqa: E402
+from solver.prior.terms import make_prior
+from solver.prior.kde import KDEPrior  # noqa: E402
 from solver.rig import Rig  # noqa: E402
-from solver.tracker import TrackerSettings  # noqa: E402
+from solver.tracking.tracker import TrackerSettings  # noqa: E402
 
 N_NEUTRAL = 100
 
@@ -53,7 +54,7 @@ def random_performer(rig: Rig, face: np.ndarray, seed: int, mean_mm: float, warp
 
     ``n_bumps`` Gaussian bumps of 2–5 cm radius and ``n_detail`` of 1–1.5 cm (half the amplitude:
     mouth width, lip and eye shape) at random face vertices, plus a random symmetric stretch."""
-    from solver.geometry import umeyama
+    from solver.geometry.align import umeyama
 
     rng = np.random.default_rng(seed)
     X = rig.neutral.astype(np.float64)
@@ -92,7 +93,7 @@ def random_performer(rig: Rig, face: np.ndarray, seed: int, mean_mm: float, warp
 # ------------------------------------------------------------------ metrics
 def offset_error(rig: Rig, offsets: np.ndarray, perf: Rig) -> float:
     """Mean landmark distance between rig + offsets and the performer after a similarity fit (cm)."""
-    from solver.geometry import umeyama
+    from solver.geometry.align import umeyama
 
     lm = rig.landmark_vertices
     est = rig.neutral[lm].astype(np.float64) + offsets
@@ -252,8 +253,8 @@ VIDEOS = (("single_face.mp4", 72), ("face_noface.mov", 72))
 
 
 def real_videos(data: Path, rig: Rig, prior, neutral_frames: list[int] | None = None) -> None:
-    from solver.camera import Camera
-    from solver.landmark_io import read_landmarks
+    from solver.geometry.camera import Camera
+    from solver.landmarks.io import read_landmarks
 
     mean = prior.terms[0].mean if hasattr(prior, "terms") else np.zeros(rig.n_shapes)
     settings = TrackerSettings(jaw_mode="contour")
@@ -302,7 +303,7 @@ def main(argv=None) -> int:
                     help="also fit with the take's N most neutral frames given as neutral (0 = no)")
     ap.add_argument("--expression-transfer", metavar="MODULE:FUNCTION",
                     help="also solve (b') with the actor's expressions carried by FUNCTION(rig, new_neutral) "
-                         "→ deltas or Rig, e.g. solver.deformation_transfer:transfer_rig")
+                         "→ deltas or Rig, e.g. solver.actor.deformation_transfer:transfer_rig")
     ap.add_argument("--neutral-frames", type=int, nargs="*", default=[0, 1, 2, 3, 4],
                     help="real videos: also calibrate with these frames given as neutral")
     ap.add_argument("--skip-closed-loop", action="store_true")

@@ -10,9 +10,9 @@ evaluated on the same ground truth: the full ICT-FaceKit geometry of the take.
   moving both sides, 33 shapes; weights of the training takes mapped by the mean of the two sides);
   the procedural **sample head** (``sample_scenes.sample_rig.make_sample_rig``: 52 ARKit shapes on
   a different, stylised face; landmarks still come from the ICT face).
-* Prior: none, or facecap's default (``solver.prior.make_prior``) trained per set on the bench's
+* Prior: none, or facecap's default (``solver.prior.terms.make_prior``) trained per set on the bench's
   training takes (alex_rom_3 + JMTechArt) mapped onto that set.
-* Metrics (``solver.evaluate``) over ICT's frontal face without its outer ring, and its mouth/jaw
+* Metrics (``solver.evaluation.evaluate``) over ICT's frontal face without its outer ring, and its mouth/jaw
   and eye regions: **per vertex** for the ICT sets (same topology: ``‖x̂_v − x_v‖``); **nearest
   surface** (each ground-truth vertex's exact distance to the solved surface) for every set,
   every ``--surface-every``-th frame, the sample head after one similarity (Umeyama) from its 68
@@ -43,14 +43,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sample_scenes.sample_rig import make_sample_rig  # noqa: E402
-from solver import bench as B  # noqa: E402
-from solver.evaluate import default_regions, evaluate_meshes, evaluate_weights  # noqa: E402
-from solver.geometry import umeyama  # noqa: E402
+from solver.commands import bench_cmd as B  # noqa: E402
+from solver.evaluation.evaluate import default_regions, evaluate_meshes, evaluate_weights  # noqa: E402
+from solver.geometry.align import umeyama  # noqa: E402
 from solver.names import shape_key  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.prior import make_prior  # noqa: E402
+from solver.prior.terms import make_prior  # noqa: E402
 from solver.rig import Rig  # noqa: E402
-from solver.meshes import SurfaceQuery, triangulate  # noqa: E402
+from solver.geometry.meshes import SurfaceQuery, triangulate  # noqa: E402
 
 
 def merge_sides(rig: Rig) -> Rig:
@@ -224,7 +224,8 @@ def conclusion(rows) -> str:
 
 
 def write_figure(path, ict, regions, W_true, solved) -> None:
-    from solver.heatmap import Panel, heatmap_figure, write_png
+    from solver.evaluation.heatmap import Panel, heatmap_figure
+    from solver.evaluation.figures import write_png
 
     names = ict.names
     smile = W_true[:, [names.index("mouthSmile_L"), names.index("mouthSmile_R")]].mean(1)

@@ -8,7 +8,7 @@
 * nearest surface: one frame of ICT face vertices against the full ICT surface (for information).
 * ``--quality``: the closed loop of ``python -m solver bench`` (σ = 2 px + 2 % outliers, facecap
   default prior) solved online; prints the distribution of the per-frame reprojection error and
-  pose jumps that ``solver.quality``'s default thresholds are read against.
+  pose jumps that ``solver.evaluation.quality``'s default thresholds are read against.
 
     .venv/bin/python benchmarks/bench_evaluate.py [--frames 5000] [--repeat 3] [--quality]
 
@@ -30,11 +30,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from solver import bench as B  # noqa: E402
-from solver.evaluate import default_regions, evaluate_weights  # noqa: E402
-from solver.heatmap import Panel, heatmap_figure, write_png  # noqa: E402
+from solver.commands import bench_cmd as B  # noqa: E402
+from solver.evaluation.evaluate import default_regions, evaluate_weights  # noqa: E402
+from solver.evaluation.heatmap import Panel, heatmap_figure
+from solver.evaluation.figures import write_png  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.meshes import SurfaceQuery, triangulate  # noqa: E402
+from solver.geometry.meshes import SurfaceQuery, triangulate  # noqa: E402
 
 
 def timed(fn, repeat: int):
@@ -49,9 +50,9 @@ def timed(fn, repeat: int):
 def quality_distribution(ict, data: Path) -> None:
     from types import SimpleNamespace
 
-    from solver.prior import make_prior
-    from solver.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX, flag_frames, pose_jumps
-    from solver.tracker import FaceTracker
+    from solver.prior.terms import make_prior
+    from solver.evaluation.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX, flag_frames, pose_jumps
+    from solver.tracking.tracker import FaceTracker
 
     camera = B.bench_camera()
     scene = B.make_scene(ict, data.joinpath(*B.TEST_TAKE), camera)

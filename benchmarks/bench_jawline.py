@@ -3,7 +3,7 @@
 The 17 jaw-line landmarks (iBUG 0–16) that a detector finds lie on the face's silhouette, which
 slides over the skin as the head turns and the mouth opens; "fixed" ties them to fixed rig
 vertices anyway. This script detects dlib landmarks on ``videos/single_face.mp4`` (via
-``solver.detectors.iter_video_landmarks``), solves the ICT rig online with each jaw mode and prints:
+``solver.landmarks.detectors.iter_video_landmarks``), solves the ICT rig online with each jaw mode and prints:
 
 * jaw→silhouette: distance (px) from each detected jaw landmark to the solved face's projected
   silhouette along that landmark's candidate strip (the same measure for every mode: it uses the
@@ -30,20 +30,20 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from solver.camera import Camera  # noqa: E402
-from solver.fit import RidgePrior  # noqa: E402
+from solver.geometry.camera import Camera  # noqa: E402
+from solver.prior.terms import RidgePrior  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.pose import project  # noqa: E402
+from solver.tracking.pose import project  # noqa: E402
 from solver.rig import load_rig  # noqa: E402
-from solver.tracker import JAW_LANDMARKS, FaceTracker, JawContour, TrackerSettings  # noqa: E402
+from solver.tracking.tracker import JAW_LANDMARKS, FaceTracker, JawContour, TrackerSettings  # noqa: E402
 
 INNER = np.arange(17, 68)
 
 
 def detect(video: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """dlib landmarks (T, 68, 2) with NaN for lost frames, times (T,), and the image size."""
-    from solver.detectors import iter_video_landmarks
-    from solver.video import open_video
+    from solver.landmarks.detectors import iter_video_landmarks
+    from solver.landmarks.video import open_video
 
     reader = open_video(video)
     size = (reader.width, reader.height)

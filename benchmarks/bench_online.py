@@ -24,14 +24,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 cv2.setNumThreads(1)
 
-from solver.camera import Camera  # noqa: E402
-from solver.fit import RidgePrior  # noqa: E402
-from solver.livelink import read_livelink_csv  # noqa: E402
+from solver.geometry.camera import Camera  # noqa: E402
+from solver.prior.terms import RidgePrior  # noqa: E402
+from solver.retarget.livelink import read_livelink_csv  # noqa: E402
 from solver.names import map_shape_names  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.pose import project  # noqa: E402
+from solver.tracking.pose import project  # noqa: E402
 from solver.rig import load_rig  # noqa: E402
-from solver.tracker import FaceTracker, TrackerSettings  # noqa: E402
+from solver.tracking.tracker import FaceTracker, TrackerSettings  # noqa: E402
 
 FRONTAL = np.diag([1.0, -1.0, -1.0])
 
@@ -75,7 +75,7 @@ def compare_scipy(rig, cam, pts, times, n_frames: int = 40) -> None:
     """Per-frame weight fit (pose held) by facecap's solver vs SciPy's bounded solvers, same energy."""
     from scipy.optimize import least_squares, minimize
 
-    from solver.fit import _Landmarks, energy, fit_weights
+    from solver.fitting.fit import _Landmarks, energy, fit_weights
 
     prior = RidgePrior(20.0)
     tracker = FaceTracker(rig, cam, prior, TrackerSettings())

@@ -22,10 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from solver.livelink import LIVELINK_SHAPES, read_livelink_csv, write_livelink_csv  # noqa: E402
-from solver.mapping import Mapping, load_mapping  # noqa: E402
+from solver.retarget.livelink import LIVELINK_SHAPES, read_livelink_csv, write_livelink_csv  # noqa: E402
+from solver.retarget.mapping import Mapping, load_mapping  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.retarget import Retargeter  # noqa: E402
+from solver.retarget.retargeter import Retargeter  # noqa: E402
 
 TOON = Mapping(
     name="toon",

@@ -28,8 +28,8 @@ import numpy as np  # noqa: E402
 
 import facecap_addon  # noqa: E402
 from facecap_addon import compat, keyframes, livelink_io, retarget_io, rig_io, scene_io  # noqa: E402
-from solver.livelink import EYE_COLUMNS, HEAD_COLUMNS  # noqa: E402
-from solver.mapping import load_mapping  # noqa: E402
+from solver.retarget.livelink import EYE_COLUMNS, HEAD_COLUMNS  # noqa: E402
+from solver.retarget.mapping import load_mapping  # noqa: E402
 from solver.names import ARKIT_NAMES  # noqa: E402
 from solver.rig import Rig  # noqa: E402
 

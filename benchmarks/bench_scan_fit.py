@@ -25,17 +25,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver.meshes import SurfaceQuery, triangulate  # noqa: E402
+from solver.geometry.meshes import SurfaceQuery, triangulate  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
 from solver.rig import Rig, _cache_dir, load_rig  # noqa: E402
-from solver.scan import Scan, actor_from_scan, read_scan  # noqa: E402
-from solver.scan_synthetic import (face_triangles, remesh_surface, smooth_field,  # noqa: E402
+from solver.actor.scan import Scan, actor_from_scan, read_scan  # noqa: E402
+from solver.actor.scan_synthetic import (face_triangles, remesh_surface, smooth_field,  # noqa: E402
                                    synthetic_face_rig)
 
 ICT = shared_data_dir() / "rigs" / "ict_facekit"
 JAMES = shared_data_dir() / "scans" / "menpo3d_james"
-CODE = ["solver/nricp.py", "solver/scan.py", "solver/scan_landmarks.py",
-        "solver/deformation_transfer.py", "solver/meshes.py"]
+CODE = ["solver/actor/nricp.py", "solver/actor/scan.py", "solver/actor/scan_landmarks.py",
+        "solver/actor/deformation_transfer.py", "solver/geometry/meshes.py"]
 
 
 def ict_rig_and_face():
@@ -74,7 +74,7 @@ def james_actor_rig(use_cache: bool = True) -> Rig:
 
 
 def synthetic_known_answer() -> dict:
-    """Figures of the synthetic known-answer fit (as in tests/test_scan_fit.py), in mm."""
+    """Figures of the synthetic known-answer fit (as in tests/solver/actor/test_scan_fit.py), in mm."""
     rig, face = synthetic_face_rig()
     truth = 1.05 * (rig.neutral + smooth_field(rig.neutral, 0.4, 14.0, seed=1))
     verts, tris = remesh_surface(truth[face], face_triangles(rig, face), 1500, seed=2)
@@ -125,9 +125,10 @@ def picture(path: Path, template: Rig, actor: Rig, face: np.ndarray) -> None:
     to the scan (0–3 mm, the heat maps' green → red), the actor's jawOpen; downscaled PNG."""
     import cv2
 
-    from solver.heatmap import NOT_EVALUATED, error_colors, frame_points, render_mesh, view_matrix, write_png
-    from solver.scan import align_scan
-    from solver.scan_landmarks import read_scan_landmarks
+    from solver.evaluation.heatmap import NOT_EVALUATED, error_colors, frame_points, render_mesh, view_matrix
+    from solver.evaluation.figures import write_png
+    from solver.actor.scan import align_scan
+    from solver.actor.scan_landmarks import read_scan_landmarks
 
     scan = read_scan(JAMES / "james.obj")
     scan_rig = align_scan(scan, read_scan_landmarks(JAMES / "james.ljson"), template)[0].vertices

@@ -29,10 +29,10 @@ from scipy.optimize import nnls
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from solver.detectors import DlibSource, MediaPipeSource, box_from_points  # noqa: E402
-from solver.landmark_io import read_landmarks  # noqa: E402
+from solver.landmarks.detectors import DlibSource, MediaPipeSource, box_from_points  # noqa: E402
+from solver.landmarks.io import read_landmarks  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.video import open_video, read_image  # noqa: E402
+from solver.landmarks.video import open_video, read_image  # noqa: E402
 
 OUT = ROOT / "solver" / "data" / "mediapipe_to_ibug68.json"
 N_CANDIDATES = 8
@@ -81,7 +81,7 @@ def box_relation(video: Path, limit: int):
 
 def dlib_on_annotated_face(img: np.ndarray, truth: np.ndarray):
     """dlib's landmarks for the annotated face: the HOG (else CNN) detection overlapping the annotation."""
-    from solver.detectors import box_iou
+    from solver.landmarks.detectors import box_iou
 
     src = DlibSource()
     gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)

@@ -3,12 +3,12 @@
 Each fold trains the prior on one training take and solves the other closed-loop (same scene,
 camera and noise model as ``python -m solver bench``): alex_rom_3 in six 120-frame excerpts
 (every 650 frames), the JMTechArt take whole. Prints the mean face error (cm) per fold and their
-mean. This is how facecap's default prior (``solver.prior.FACECAP_DEFAULT``) was chosen.
+mean. This is how facecap's default prior (``solver.prior.terms.FACECAP_DEFAULT``) was chosen.
 
     .venv/bin/python benchmarks/prior_cv.py --sigmas 1 2 4 \\
         --configs ridge:30 ridge:100 gaussian:4 gaussian:4:0.1 gaussian:4:0.1:300 neglog:4:0.1
 
-A config is ``method:λ[:τ[:temporal]]`` (see ``solver.prior.make_prior``).
+A config is ``method:λ[:τ[:temporal]]`` (see ``solver.prior.terms.make_prior``).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from solver import bench as B  # noqa: E402
-from solver.metrics import Regions, shape_errors  # noqa: E402
+from solver.commands import bench_cmd as B  # noqa: E402
+from solver.evaluation.metrics import Regions, shape_errors  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.prior import make_prior  # noqa: E402
+from solver.prior.terms import make_prior  # noqa: E402
 
 
 def parse_config(text: str):

@@ -9,20 +9,21 @@ camera, prior, solve, livelink, retarget; all ``facecap.*``), ``panels`` (+ ``pa
 ``solver.options``), ``settings`` (properties → ``solver.settings.CaptureSettings``), ``rig_io``
 (meshes ↔ ``solver.rig.Rig``), ``scene_io`` (clips, tracks, cameras, shape mapping), ``bake`` and
 ``keyframes`` (results → Actions), ``livelink_io`` (Live Link Face CSV ↔ Actions, Actions → takes),
-``retarget_io`` (mapping rows ↔ ``solver.mapping.Mapping``, takes onto other rigs through
-``solver.retarget``), ``compat`` (every Blender-version difference), ``overlay``. Every take is solved by ``solver.session.CaptureSession``.
+``retarget_io`` (mapping rows ↔ ``solver.retarget.mapping.Mapping``, takes onto other rigs through
+``solver.retarget.retargeter``), ``compat`` (every Blender-version difference), ``overlay``. Every take is solved by ``solver.session.CaptureSession``.
 Headless batch: ``facecap_addon/batch.py`` (see its docstring).
 """
 
-# Installed extension: solver/ is vendored beside this file (tools/PACKAGING_NOTES.md). Put this
-# folder first on sys.path so `import solver` finds the vendored copy; in a development checkout
-# facecap_addon/solver does not exist and the repo's solver/ is used unchanged.
+# Installed extension: the solver is vendored as _vendor/solver beside this file
+# (tools/PACKAGING_NOTES.md). Only _vendor goes on sys.path, so `import solver` finds that copy and
+# nothing else of this folder becomes a top-level module (`import settings` stays an ImportError in
+# every other script). In a development checkout there is no _vendor: the repo's solver/ is used.
 import os as _os
 import sys as _sys
 
-_HERE = _os.path.dirname(_os.path.abspath(__file__))
-if _os.path.isdir(_os.path.join(_HERE, "solver")) and _HERE not in _sys.path:
-    _sys.path.insert(0, _HERE)
+_VENDOR = _os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "_vendor")
+if _os.path.isdir(_os.path.join(_VENDOR, "solver")) and _VENDOR not in _sys.path:
+    _sys.path.insert(0, _VENDOR)
 
 # Harmless for extensions (the manifest wins); lets the folder also install as a legacy add-on.
 bl_info = {

@@ -1,4 +1,4 @@
-"""An actor rig (:func:`solver.actor_video.fit_actor_from_landmarks`, :func:`solver.scan.actor_from_scan`)
+"""An actor rig (:func:`solver.actor.calibration.fit_actor_from_landmarks`, :func:`solver.actor.scan.actor_from_scan`)
 written back to Blender as a new object beside the rig it was fitted from.
 
 :func:`create_actor_object` copies the rig object (object and mesh datablocks, so the shape keys,

@@ -17,7 +17,7 @@ from .livelink_io import SOLVED_TAG  # noqa: F401  (part of this module's API)
 from .scene_io import FIT_COLOR, FIT_PREFIX, setup_blender_camera, write_landmark_tracks
 
 
-# Per-frame quality columns kept on a solved Action (solver.quality.quality_table), as custom
+# Per-frame quality columns kept on a solved Action (solver.evaluation.quality.quality_table), as custom
 # properties "facecap_q_<column>": the Solve panel lists the frames above the thresholds from them.
 QUALITY_COLUMNS = ("reprojection_mean_px", "reprojection_max_px", "pose_jump_deg", "pose_jump_cm",
                    "prior_energy", "lost", "recovered")
@@ -26,7 +26,7 @@ QUALITY_PREFIX = "facecap_q_"
 
 def store_quality(action, result, scene_frames) -> None:
     """Keep the take's per-frame quality on its Action (scene frame of each row included)."""
-    from solver.quality import quality_table
+    from solver.evaluation.quality import quality_table
 
     table = quality_table(result)
     action[QUALITY_PREFIX + "scene_frame"] = [float(f) for f in scene_frames]
@@ -70,11 +70,11 @@ def camera_from_rig_matrices(rvecs: np.ndarray, tvecs: np.ndarray, unit_scale: f
 def bake_result(scene, obj, key_names, result, action_name: str, replace: bool = False,
                 interpolation: str = "LINEAR", head_pose: str = "NONE", cam_obj=None,
                 clip=None) -> dict:
-    """Write a :class:`solver.session.TakeResult` into new Actions; returns what was written.
+    """Write a :class:`solver.result.TakeResult` into new Actions; returns what was written.
 
     The shape-key Action also keys the solved head pose as the Live Link Face channels
     ``HeadYaw/HeadPitch/HeadRoll`` (custom properties of the Key, the app's convention:
-    :func:`solver.livelink.head_ypr_to_livelink`) and keeps the take's timing
+    :func:`solver.retarget.livelink.head_ypr_to_livelink`) and keeps the take's timing
     (:func:`.livelink_io.tag_action`), so it exports as a Live Link Face take with its head pose.
     With ``clip``, the solved landmarks projected into the image are also written as the
     ``FaceCapFit.*`` tracks (locked, orange): the fit drawn over the footage in the clip editor.

@@ -18,7 +18,7 @@ Every take is solved on every rig; each (take, rig) pair gets a new Action named
 overwritten unless ``--replace``. ``--apply-to OBJ …`` retargets each take, as solved on the first
 rig, onto further meshes without solving them (through their shape mappings: no landmark vertices
 needed; Action ``<take>_<OBJ>``); ``--fit-actor`` first fits the performer's face on each take
-(:func:`solver.actor_video.fit_actor_from_landmarks`) and bakes onto a new actor copy of each rig,
+(:func:`solver.actor.calibration.fit_actor_from_landmarks`) and bakes onto a new actor copy of each rig,
 ``<rig> <take> Actor``, the rig itself untouched; ``--apply-mapping JSON|PRESET …`` (one for all or one per
 ``--apply-to`` object) sets their retarget rules first. ``--export-llf DIR`` also writes every
 solved take as a Live Link Face CSV, ``DIR/<take>_<rig>.csv`` (from its Action, as the panel's
@@ -56,11 +56,12 @@ import bpy  # noqa: E402
 from solver.errors import FacecapError, one_line, print_warnings_as_lines  # noqa: E402
 from solver.fileio import (Terminated, check_output_path, exit_code, interrupts_as_exceptions,  # noqa: E402
                            release_after_interrupt)
-from solver.landmark_io import read_landmarks  # noqa: E402
+from solver.landmarks.io import read_landmarks  # noqa: E402
 from solver.options import add_arguments, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
-from solver.session import (CaptureSession, TakeSource, build_prior, detect_steps,  # noqa: E402
-                            open_video_checked, resolve_camera, run_steps)
+from solver.progress import run_steps  # noqa: E402
+from solver.session import CaptureSession  # noqa: E402
+from solver.take import TakeSource, build_prior, detect_steps, open_video_checked, resolve_camera  # noqa: E402
 from solver.validate import check_track_for_video  # noqa: E402
 
 from . import livelink_io, retarget_io, rig_io, scene_io  # noqa: E402
@@ -204,7 +205,7 @@ def _rig_objects(args) -> list:
 
 def _apply_targets(args, solved) -> list:
     """The ``--apply-to`` meshes, their ``--apply-mapping`` rules applied (checked before any solve)."""
-    from solver.mapping import load_mapping
+    from solver.retarget.mapping import load_mapping
 
     objs = []
     for k, name in enumerate(args.apply_to):

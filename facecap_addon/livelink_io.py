@@ -12,10 +12,10 @@ recovers each row's time whatever the scene's frame rate is by then.
 * :func:`import_livelink_csv` — that take keyed as a new Action on a rig, channels mapped onto its
   shape keys through the rig's mapping (shape key → solver name; :func:`solver.names.map_shape_names`).
 * :func:`take_from_action` / :func:`export_livelink_csv` — an Action (keys read with
-  ``foreach_get``) → :class:`KeyedTake` → a Live Link Face CSV (``solver.livelink.write_livelink_csv``,
+  ``foreach_get``) → :class:`KeyedTake` → a Live Link Face CSV (``solver.retarget.livelink.write_livelink_csv``,
   atomic). Curves that share their key times are read exactly; otherwise they are sampled once
   per frame over the keyed range.
-* :func:`take_from_result` — a solve's :class:`solver.session.TakeResult` as a take (head pose in
+* :func:`take_from_result` — a solve's :class:`solver.result.TakeResult` as a take (head pose in
   the app's convention), for the batch and :mod:`.bake`.
 """
 
@@ -29,7 +29,7 @@ import bpy
 import numpy as np
 
 from solver.errors import FacecapError
-from solver.livelink import (EYE_COLUMNS, HEAD_COLUMNS, head_ypr_from_livelink, head_ypr_to_livelink,
+from solver.retarget.livelink import (EYE_COLUMNS, HEAD_COLUMNS, head_ypr_from_livelink, head_ypr_to_livelink,
                              read_livelink_csv, write_livelink_csv)
 from solver.names import map_shape_names
 
@@ -123,7 +123,7 @@ def take_from_csv(path, scene=None) -> KeyedTake:
 
 
 def take_from_result(result, frames, scene=None, label: str | None = None) -> KeyedTake:
-    """A solve's :class:`solver.session.TakeResult` keyed at scene ``frames`` (NaN on lost frames),
+    """A solve's :class:`solver.result.TakeResult` keyed at scene ``frames`` (NaN on lost frames),
     its head pose as Live Link Face ``HeadYaw/HeadPitch/HeadRoll``."""
     scene = scene or bpy.context.scene
     head = head_ypr_to_livelink(result.head_ypr())
@@ -216,7 +216,7 @@ def import_livelink_csv(path, obj, scene=None, action_name: str | None = None, r
 
 def head_quaternions(head_livelink: np.ndarray, rest=None) -> np.ndarray:
     """(T, 4) wxyz object rotations for Live Link head angles: ``rest · Ry(yaw)·Rx(pitch)·Rz(roll)``
-    with facecap's yaw/pitch/roll about the rig's own +y/+x/+z (:func:`solver.pose.rvec_to_ypr`)."""
+    with facecap's yaw/pitch/roll about the rig's own +y/+x/+z (:func:`solver.geometry.rotations.rvec_to_ypr`)."""
     from mathutils import Quaternion
 
     rest = Quaternion() if rest is None else Quaternion(rest)

@@ -167,7 +167,7 @@ def draw_camera(layout, context):
     else:
         movie = s.clip
         if movie is not None and movie.size[0]:
-            from solver.camera import Camera
+            from solver.geometry.camera import Camera
 
             cam = Camera.guess(*movie.size)
             layout.label(text=f"Guess: f = {cam.fx:.0f} px for {movie.size[0]}×{movie.size[1]}", icon="INFO")

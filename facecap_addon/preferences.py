@@ -10,7 +10,7 @@ import bpy
 from bpy.props import StringProperty
 
 from solver.dependencies import dependency_report
-from solver.detectors import DLIB_MODEL_ENV
+from solver.landmarks.detectors import DLIB_MODEL_ENV
 
 ADDON_ID = __package__          # "facecap_addon" in a checkout, "bl_ext.<repo>.facecap" when installed
 

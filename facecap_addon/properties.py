@@ -9,7 +9,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
 from solver.options import CHOICES, OPTIONS, default, description, field_type
-from solver.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX
+from solver.evaluation.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX
 
 # Display names of the capture options' choices (the values themselves are the solver's:
 # solver.options.CHOICES; a test checks both agree).
@@ -90,7 +90,7 @@ class FACECAP_PG_shape_map(bpy.types.PropertyGroup):
     auto_name: StringProperty(name="Automatic Match", description="What the automatic mapping chose")
     include: BoolProperty(name="Solve", default=True,
                           description="Solve, import and retarget this shape key (off: leave it alone)")
-    # --- retarget rule of this shape key (solver.mapping.Rule; saved/loaded as mapping JSON)
+    # --- retarget rule of this shape key (solver.retarget.mapping.Rule; saved/loaded as mapping JSON)
     sources: StringProperty(
         name="Sources", default="",
         description="Source channels that drive this shape key when a take is retargeted onto the "
@@ -254,7 +254,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
                                  description="Mean distance of the solved landmarks to the detected ones, "
                                              "last solve")
     last_lost: IntProperty(name="Lost Frames", default=0, description="Frames without a face, last solve")
-    # --- quality report (thresholds of the flagged-frame list; defaults: solver.quality)
+    # --- quality report (thresholds of the flagged-frame list; defaults: solver.evaluation.quality)
     quality_reprojection_px: FloatProperty(
         name="Reprojection Above (px)", default=REPROJECTION_THRESHOLD_PX, min=0.0,
         description="List solved frames whose mean reprojection error is above this, in pixels (the "

@@ -1,7 +1,7 @@
 """Retargeting in Blender: a take onto other rigs through their mappings (the solver does the maths).
 
 A rig's mapping rows (``obj.facecap.mapping``: shape key → solver name, plus a retarget rule per
-row: sources, gain, offset, curve, combine, clamp) are a :class:`solver.mapping.Mapping` whose
+row: sources, gain, offset, curve, combine, clamp) are a :class:`solver.retarget.mapping.Mapping` whose
 targets are the rig's shape keys (:func:`mapping_from_object`); the clamp range is the shape key's
 slider range. :func:`apply_mapping` writes a Mapping (a JSON file or a built-in preset) back onto
 the rows. :func:`retarget_onto` compiles every target's mapping first (so one bad mapping changes
@@ -17,9 +17,9 @@ import bpy
 import numpy as np
 
 from solver.errors import FacecapError
-from solver.mapping import Mapping
+from solver.retarget.mapping import Mapping
 from solver.names import map_shape_names
-from solver.retarget import Retargeter, RetargetReport
+from solver.retarget.retargeter import Retargeter, RetargetReport
 
 from . import keyframes, livelink_io, rig_io, scene_io
 from .rig_io import RigError
@@ -55,7 +55,7 @@ def mapping_rows(obj) -> list:
 
 
 def row_rule(row, kb) -> dict:
-    """One mapping row (and its shape key's slider range) as a :class:`solver.mapping.Rule` dict."""
+    """One mapping row (and its shape key's slider range) as a :class:`solver.retarget.mapping.Rule` dict."""
     rule: dict = {}
     sources = split_sources(row.sources)
     solver = row.solver_name.strip() or row.key_name

@@ -21,9 +21,9 @@ import bpy
 import numpy as np
 
 from solver import names as solver_names_mod
-from solver.camera import Camera, load_camera
+from solver.geometry.camera import Camera, load_camera
 from solver.errors import FacecapError, InputFileError
-from solver.session import open_video_checked
+from solver.take import open_video_checked
 
 from . import rig_io
 

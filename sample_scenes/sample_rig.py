@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from solver.geometry import umeyama
+from solver.geometry.align import umeyama
 from solver.names import ARKIT_NAMES
 from solver.rig import Rig
 

@@ -25,7 +25,7 @@ COMMAND_MODULES = [
     "solver.commands.retarget_cmd",
     "solver.commands.evaluate_cmd",
     "solver.commands.actor_cmd",
-    "solver.bench",
+    "solver.commands.bench_cmd",
 ]
 
 

@@ -48,8 +48,8 @@ def _model_row(name: str, locate, licence: str, purpose: str, fix: str) -> Depen
 
 def dependency_report() -> list[Dependency]:
     """The rows, in the order a user needs them: solver, default landmark source, dlib."""
-    from .detectors import PREDICTOR_FILE, dlib_model_path
-    from .mediapipe_backend import find_task_model, has_legacy_face_mesh
+    from .landmarks.detectors import PREDICTOR_FILE, dlib_model_path
+    from .landmarks.mediapipe_source import find_task_model, has_legacy_face_mesh
 
     reinstall = "reinstall the FaceCap extension (its zip bundles it for this Blender)"
     rows = []

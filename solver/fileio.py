@@ -326,7 +326,7 @@ def release_after_interrupt() -> None:
     Otherwise they run during interpreter shutdown and print tracebacks after facecap's one
     "interrupted" line: MediaPipe's Tasks objects do (an ``Image`` interrupted inside its
     ``__init__``, a landmarker whose ``__del__`` runs once its modules are gone;
-    ``tests/test_hostile_inputs.py`` on Python 3.13). The process is about to exit, so nothing
+    ``tests/robustness/test_hostile_inputs.py`` on Python 3.13). The process is about to exit, so nothing
     else is lost by ignoring them."""
     import gc
 
@@ -337,3 +337,35 @@ def release_after_interrupt() -> None:
 def exit_code(exc: KeyboardInterrupt) -> int:
     """130 for Ctrl-C, 143 for SIGTERM (128 + the signal number, as shells report them)."""
     return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+def read_input_text(path, what: str) -> str:
+    """Text of a user's input file (UTF-8, BOM allowed); a missing, unreadable, non-regular
+    (FIFO, device), oversized or non-text file is an :class:`InputFileError` naming the file and
+    ``what`` it should have been (see :func:`check_input_file`)."""
+    path = check_input_file(path, what)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputFileError(f"{path}: not a text file (not UTF-8); expected a {what}") from None
+    except MemoryError:
+        raise InputFileError(f"{path}: too large to read as a {what}") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+    if "\0" in text:
+        raise InputFileError(f"{path}: holds binary data (NUL bytes), not a text {what}")
+    return text
+
+
+def read_input_json(path, what: str):
+    """Parsed JSON of a user's input file; errors as :func:`read_input_text`, plus the line of a
+    JSON syntax error."""
+    import json
+
+    text = read_input_text(path, what)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputFileError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except (ValueError, RecursionError) as exc:  # integers of > 4300 digits, absurd nesting
+        raise InputFileError(f"{path}: not usable JSON ({type(exc).__name__}: {str(exc)[:80]})") from None

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputFileError, OutputFileError, read_input_json
+from .errors import InputFileError, OutputFileError
+from .fileio import read_input_json
 from .fileio import atomic_write_text, atomic_save_npz, read_npz
 from .names import default_region
 

@@ -1,6 +1,6 @@
 """Every knob of a capture, in two plain dataclasses.
 
-* :class:`TrackerSettings` — the per-frame tracker's knobs (:class:`solver.tracker.FaceTracker`).
+* :class:`TrackerSettings` — the per-frame tracker's knobs (:class:`solver.tracking.tracker.FaceTracker`).
 * :class:`CaptureSettings` — a whole take (:class:`solver.session.CaptureSession`): the tracker's
   knobs plus the landmark source and the prior term.
 
@@ -26,7 +26,7 @@ ACTOR_CALIBRATIONS = ("off", "online", "take")
 
 @dataclass
 class TrackerSettings:
-    """Knobs of :class:`solver.tracker.FaceTracker` (plain values; the defaults are the tuned ones).
+    """Knobs of :class:`solver.tracking.tracker.FaceTracker` (plain values; the defaults are the tuned ones).
 
     Figures quoted below come from the closed-loop benchmark (``python -m solver bench``: ICT rig,
     alex_rom_4, σ = 1–4 px noise + 2 % outliers) unless another benchmark is named.
@@ -88,7 +88,7 @@ class TrackerSettings:
         Cap on Gauss–Newton iterations per fit.
     fit_tol : float, default 1e-4
         The fit stops when its next step would change no weight by more than this (makes the
-        weights a continuous function of the landmarks; see ``solver.fit._gauss_newton``).
+        weights a continuous function of the landmarks; see ``solver.fitting.fit._gauss_newton``).
     damping : float, default 1e-6
         Levenberg damping added to the Gauss–Newton normal matrix.
     prior_scale : float, default 1.0
@@ -167,14 +167,14 @@ class CaptureSettings(TrackerSettings):
     prior_method : {"facecap", "paper", "neglog", "gaussian", "ridge"}, default "facecap"
         Prior term made from the trained prior file: facecap's default, the paper's λ/P, −λ·log P,
         a Gaussian, or a plain ridge (which needs no file). "facecap" is the Gaussian prior +
-        temporal term chosen by the closed-loop benchmark (:func:`solver.prior.make_prior`).
+        temporal term chosen by the closed-loop benchmark (:func:`solver.prior.terms.make_prior`).
     prior_lambda : float or None, default None
-        The prior term's weight λ (empty: the method's default). See :data:`solver.prior.DEFAULTS`.
+        The prior term's weight λ (empty: the method's default). See :data:`solver.prior.terms.DEFAULTS`.
     actor_calibration : {"off", "online", "take"}, default "off"
         Learn the performer's face from the take before trusting its expressions: "online" adapts
         during the first ``actor_seconds`` and then holds the actor fixed (those first frames are
         solved again with it), "take" fits the actor on the whole take's landmarks and then solves
-        (:func:`solver.actor_video.fit_actor_from_landmarks`; ``benchmarks/bench_actor.py``).
+        (:func:`solver.actor.calibration.fit_actor_from_landmarks`; ``benchmarks/bench_actor.py``).
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).

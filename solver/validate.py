@@ -1,7 +1,7 @@
 """Checks across inputs, in one place: does this landmark track belong to this video, this camera to
 these images, this rig to a solve? Each reader checks its own file when it loads it (encoding,
 regular file and size in :mod:`solver.fileio`; numbers, ranges and shapes in the reader:
-:func:`solver.camera.check_camera`, :func:`solver.rig.check_landmark_vertices`,
+:func:`solver.geometry.camera.check_camera`, :func:`solver.rig.check_landmark_vertices`,
 ``Rig.load``, ``KDEPrior.load``, ``AAM.load``, ``read_livelink_csv``, ``read_markers_csv``);
 what needs two inputs at once is here, called by the session, the commands and the batch.
 
@@ -17,54 +17,11 @@ from .errors import FacecapError, InputFileError
 
 #: Camera and image whose aspect ratios differ by more than this are not the same picture.
 ASPECT_TOLERANCE = 0.01
-#: Bounds of a track's times, seconds (Live Link time of day and long takes fit easily).
-MAX_ABS_TIME = 1e9
 #: A landmark file may run past a video's announced frame count by this fraction (containers
 #: estimate the count) plus two frames before it is called another video's.
 FRAME_COUNT_SLACK = 0.02
 #: Average frame rates of a track and a video may differ by this fraction.
 FPS_TOLERANCE = 0.05
-
-
-def check_track(track, source=None):
-    """``track`` (a :class:`~solver.landmark_io.LandmarkTrack`) if its frames are usable as a take,
-    else an :class:`InputFileError` saying which row breaks which rule: frame indices ≥ 0 and
-    strictly increasing (no duplicates), times finite and strictly increasing, the image size (if
-    any) whole pixels. Landmark *values* are not judged here: an absurd frame is the session's to
-    reject, so one bad frame never spoils a take (:mod:`solver.screening`).
-
-    >>> from solver.landmark_io import LandmarkTrack
-    >>> check_track(LandmarkTrack([0, 2, 1], [0.0, 0.1, 0.2], np.zeros((3, 68, 2))), "L.csv")
-    Traceback (most recent call last):
-    ...
-    solver.errors.InputFileError: L.csv: row 3 (frame 1) goes backwards from the row before (frame numbers 2 → 1); frame numbers must increase strictly (sort the rows and remove duplicates)
-    """
-    from .landmark_io import MAX_FRAME_INDEX, MAX_IMAGE_SIDE
-
-    label = source or track.source or "landmarks"
-    if not np.isfinite(track.times).all():
-        k = int(np.flatnonzero(~np.isfinite(track.times))[0])
-        raise InputFileError(f"{label}: frame {int(track.frames[k])} has no valid time (NaN/empty "
-                             "'time' cells); every frame needs its time in seconds")
-    if len(track) and (track.frames.min() < 0 or track.frames.max() > MAX_FRAME_INDEX
-                       or np.abs(track.times).max() > MAX_ABS_TIME):
-        raise InputFileError(f"{label}: frame numbers must lie in 0..{MAX_FRAME_INDEX} and times within "
-                             f"±{MAX_ABS_TIME:g} s")
-    for name, values in (("frame numbers", track.frames), ("times", track.times)):
-        bad = np.flatnonzero(np.diff(values) <= 0)
-        if bad.size:
-            k = int(bad[0]) + 1
-            what = "repeats" if values[k] == values[k - 1] else "goes backwards from"
-            raise InputFileError(
-                f"{label}: row {k + 1} (frame {int(track.frames[k])}) {what} the row before "
-                f"({name} {values[k - 1]:g} → {values[k]:g}); {name} must increase strictly "
-                "(sort the rows and remove duplicates)")
-    for side in (track.width, track.height):
-        if side is not None and not (isinstance(side, (int, np.integer)) and not isinstance(side, bool)
-                                     and 0 < side <= MAX_IMAGE_SIDE):
-            raise InputFileError(f"{label}: image size {track.width}x{track.height} is not two whole pixel "
-                                 f"counts in 1..{MAX_IMAGE_SIDE}")
-    return track
 
 
 def check_track_for_video(track, width: int, height: int, frame_count: int, fps: float | None,
@@ -116,7 +73,7 @@ def check_camera_for_image(camera, image_size, source="camera"):
     depth and expression. Calibrating at the take's size, or leaving the camera out (a guess from
     the image size), is the honest fix.
 
-    >>> from solver.camera import Camera
+    >>> from solver.geometry.camera import Camera
     >>> check_camera_for_image(Camera(1500, 1500, 959.5, 539.5, 1920, 1080), (640, 360)).fx
     500.0
     """

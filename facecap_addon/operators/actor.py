@@ -1,8 +1,8 @@
 """Rig stage, actor calibration: the performer's own face as a new rig object (Fit Actor).
 
-From the clip's 68 landmark tracks (:func:`solver.actor_video.fit_actor_from_landmarks`: the
+From the clip's 68 landmark tracks (:func:`solver.actor.calibration.fit_actor_from_landmarks`: the
 neutral found jointly with the pose and weights of well-spread frames) or from a neutral 3D scan
-(:func:`solver.scan.actor_from_scan`: NRICP + deformation transfer). The Blender data (rig, tracks,
+(:func:`solver.actor.scan.actor_from_scan`: NRICP + deformation transfer). The Blender data (rig, tracks,
 camera, prior) is read on the main thread, the fit runs in a worker thread
 (:func:`solver.progress.threaded_steps`: progress bar, Esc cancels) and the new object is only created in
 the job's ``finish``, so an error or a cancel leaves the file as it was.
@@ -19,7 +19,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from solver.errors import FacecapError, InputFileError
 from solver.options import parse_frame_list
 from solver.progress import threaded_steps
-from solver.session import build_prior
+from solver.take import build_prior
 
 from .. import actor_io, scene_io
 from ..settings import capture_settings
@@ -104,7 +104,7 @@ def make_actor_job(context, source: str = "CLIP", neutral_frames: str = "", scan
 
 
 def _clip_work(context, rig, neutral_frames: str, op=None):
-    from solver.actor_video import fit_actor_from_landmarks
+    from solver.actor.calibration import fit_actor_from_landmarks
 
     s = settings(context)
     movie = clip(context)
@@ -122,7 +122,7 @@ def _clip_work(context, rig, neutral_frames: str, op=None):
 
 
 def _scan_work(rig, scan_path: str, scan_landmarks_path: str, scan_units: str):
-    from solver.scan import actor_from_scan
+    from solver.actor.scan import actor_from_scan
 
     scan = _existing_file(scan_path, "scan OBJ")
     if not abspath(scan_landmarks_path):

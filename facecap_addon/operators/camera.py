@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from solver.camera import Camera, calibrate_checkerboard
+from solver.geometry.camera import Camera, calibrate_checkerboard
 from solver.errors import FacecapError
 
 from .. import scene_io

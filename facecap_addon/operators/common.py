@@ -19,7 +19,8 @@ from pathlib import Path
 import bpy
 
 from solver.errors import FacecapError, InputFileError
-from solver.session import Progress, open_video_checked
+from solver.take import open_video_checked
+from solver.progress import Progress
 
 from .. import scene_io
 from ..rig_io import RigError

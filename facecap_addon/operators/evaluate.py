@@ -9,10 +9,10 @@ import numpy as np
 from bpy.props import FloatProperty, IntProperty, StringProperty
 
 from solver.errors import FacecapError
-from solver.evaluate import default_regions
-from solver.ground_truth import read_weights
-from solver.heatmap import error_colors, nice_vmax
-from solver.metrics import weight_vertex_errors
+from solver.evaluation.evaluate import default_regions
+from solver.evaluation.ground_truth import read_weights
+from solver.evaluation.heatmap import error_colors, nice_vmax
+from solver.evaluation.metrics import weight_vertex_errors
 
 from .. import keyframes, scene_io
 from .common import abspath, poll_all, reports_errors, rig_object, why_no_rig

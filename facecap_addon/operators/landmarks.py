@@ -6,11 +6,11 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, StringProperty
 
-from solver.aam import AAM, select_training_frames
+from solver.landmarks.aam import AAM, select_training_frames
 from solver.errors import FacecapError
-from solver.landmark_io import read_landmarks
+from solver.landmarks.io import read_landmarks
 from solver.options import parse_frame_list
-from solver.session import detect_steps
+from solver.take import detect_steps
 
 from .. import scene_io
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, invoke_with_file_browser, output_path, poll_all, reports_errors, settings, why_busy,

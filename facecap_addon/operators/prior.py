@@ -11,9 +11,9 @@ import numpy as np
 from bpy.props import StringProperty
 
 from solver.errors import FacecapError, InputFileError
-from solver.kde import KDEPrior
+from solver.prior.kde import KDEPrior
 from solver.names import map_shape_names
-from solver.training import collect_training_weights, prior_summary
+from solver.prior.training import collect_training_weights, prior_summary
 
 from .. import keyframes, scene_io
 from ..bake import SOLVED_TAG
@@ -58,7 +58,7 @@ def _action_weights(rig_obj, solver_names: list[str]):
 
 def gather_prior_data(source: str, inputs: str, rig_obj, rig, marker_map: str = "") -> np.ndarray:
     """Training weights (T, N) in ``rig``'s shape order from the chosen source (the file reading and
-    marker solving are :mod:`solver.training`'s; only the Actions are Blender's)."""
+    marker solving are :mod:`solver.prior.training`'s; only the Actions are Blender's)."""
     if source == "LIVELINK":
         files = _split_inputs(inputs, ("*.csv",))
         if not files:

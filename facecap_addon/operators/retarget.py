@@ -8,7 +8,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from solver.errors import FacecapError
-from solver.mapping import Mapping, load_mapping
+from solver.retarget.mapping import Mapping, load_mapping
 
 from .. import livelink_io, retarget_io, rig_io
 from .common import abspath, reports_errors, rig_object, settings

@@ -8,7 +8,8 @@ import bpy
 import numpy as np
 from bpy.props import IntProperty
 
-from solver.session import CaptureSession, TakeSource, build_prior
+from solver.session import CaptureSession
+from solver.take import TakeSource, build_prior
 
 from .. import scene_io
 from ..bake import bake_result

@@ -25,7 +25,7 @@ COLORS = [(60, 60, 60), (40, 120, 200), (40, 120, 200), (40, 160, 40), (40, 160,
 def main(size: int = 512) -> None:
     import skimage.data
 
-    from solver.detectors import landmarks_from_image
+    from solver.landmarks.detectors import landmarks_from_image
 
     photo = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR)
     pts = landmarks_from_image(photo, "dlib")

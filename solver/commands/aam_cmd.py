@@ -51,9 +51,9 @@ def parse_frames(text: str) -> list[int]:
 
 
 def run(args) -> int:
-    from ..aam import AAM, select_training_frames
-    from ..landmark_io import read_landmarks
-    from ..video import open_video
+    from ..landmarks.aam import AAM, select_training_frames
+    from ..landmarks.io import read_landmarks
+    from ..landmarks.video import open_video
 
     from ..fileio import check_output_path
     from ..validate import check_track_for_video

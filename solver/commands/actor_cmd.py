@@ -6,10 +6,10 @@ from a neutral 3D scan.
     python -m solver fit-actor --rig RIG --landmark-vertices LMV --scan scan.obj --scan-landmarks S.ljson \\
         --out actor.npz
 
-From the take (:func:`solver.actor_video.fit_actor_from_landmarks`): the performer's neutral face is
+From the take (:func:`solver.actor.calibration.fit_actor_from_landmarks`): the performer's neutral face is
 found as a smooth 3D change of the rig's neutral, jointly with the pose and weights of well-spread
 frames, so its depth is seen through the head's rotation; neutral frames help but are not needed.
-From a scan (:func:`solver.scan.actor_from_scan`, the paper's path): the rig's neutral is fitted to
+From a scan (:func:`solver.actor.scan.actor_from_scan`, the paper's path): the rig's neutral is fitted to
 the scan by optimal-step non-rigid ICP and every expression carried over by deformation transfer.
 
 ``actor.npz`` is a rig like any other (same shape names; the landmark vertices and vertex regions
@@ -24,13 +24,13 @@ import sys
 from pathlib import Path
 
 from ..errors import FacecapError
+from . import add_rig_arguments
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("fit-actor", help="an actor-specific rig from the take's landmarks or a neutral scan",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--rig", required=True, help="the template rig: OBJ-set folder or rig .npz")
-    p.add_argument("--landmark-vertices", help="JSON with the rig's 68 landmark vertex indices (iBUG order)")
+    add_rig_arguments(p, rig_help="the template rig: OBJ-set folder or rig .npz")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="the take's landmark file (facecap/OpenFace CSV, .pts, JSON)")
     src.add_argument("--scan", help="a neutral 3D scan of the performer (OBJ, any topology and units)")
@@ -62,7 +62,7 @@ def _write(rig, out: str) -> str:
 
 
 def _from_scan(args, rig):
-    from ..scan import actor_from_scan
+    from ..actor.scan import actor_from_scan
 
     if not args.scan_landmarks:
         raise FacecapError("--scan needs --scan-landmarks: the scan's 68 iBUG landmarks (.ljson, a JSON "
@@ -71,10 +71,10 @@ def _from_scan(args, rig):
 
 
 def _from_landmarks(args, rig):
-    from ..actor_video import fit_actor_from_landmarks
-    from ..landmark_io import read_landmarks
+    from ..actor.calibration import fit_actor_from_landmarks
+    from ..landmarks.io import read_landmarks
     from ..options import parse_frame_list
-    from ..session import build_prior, resolve_camera
+    from ..take import build_prior, resolve_camera
     from ..settings import CaptureSettings
 
     if args.scan_landmarks or args.scan_units:

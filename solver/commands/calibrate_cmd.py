@@ -38,7 +38,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..camera import calibrate_checkerboard
+    from ..geometry.camera import calibrate_checkerboard
     from ..fileio import check_output_path
 
     check_output_path(args.out, [args.images, args.video])

@@ -6,7 +6,7 @@ Evaluation"): per-frame and per-expression errors, a CSV report, heat-map PNGs.
          --gt-landmarks lm.json] [--with-scale]) [--report errors.csv] [--heatmap errors.png]
 
 Errors are in cm over the frontal face without its outer ring, and over the mouth/jaw and eye
-regions (see :mod:`solver.evaluate` for the definitions: mean per-vertex error, and the paper's
+regions (see :mod:`solver.evaluation.evaluate` for the definitions: mean per-vertex error, and the paper's
 total error = sum of squared per-vertex errors, cm²). Several ``--weights`` files (e.g. solved
 without and with the prior) are evaluated on the same frames and drawn side by side.
 """
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FacecapError
+from . import add_rig_arguments
 
 REGIONS = ("face", "mouth", "eyes")
 
@@ -29,8 +30,7 @@ REGIONS = ("face", "mouth", "eyes")
 def register(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="errors of solved weights against ground-truth weights or meshes",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--rig", required=True, help="rig: OBJ-set folder or rig .npz (the one the weights were solved on)")
-    p.add_argument("--landmark-vertices", help="JSON with the rig's 68 landmark vertex indices (for --gt-landmarks)")
+    add_rig_arguments(p, rig_help="rig: OBJ-set folder or rig .npz (the one the weights were solved on)", landmark_help="JSON with the rig's 68 landmark vertex indices (for --gt-landmarks)")
     p.add_argument("--vertex-indices", help="ICT-style vertex_indices.json with idx_to_fitting_verts (the face "
                                             "region; default: --landmark-vertices if it has that list)")
     p.add_argument("--weights", nargs="+", required=True, help="solved weights CSV(s) (python -m solver solve --out)")
@@ -65,7 +65,7 @@ def register(subparsers) -> None:
 
 
 def _vertex_indices(args):
-    from ..errors import read_input_json
+    from ..fileio import read_input_json
 
     for candidate in (args.vertex_indices, args.landmark_vertices):
         if candidate:
@@ -78,10 +78,10 @@ def _vertex_indices(args):
 
 
 def evaluate_takes(args, rig, regions) -> list:
-    """One :class:`~solver.evaluate.Evaluation` per ``--weights`` file, on the frames it shares
+    """One :class:`~solver.evaluation.evaluate.Evaluation` per ``--weights`` file, on the frames it shares
     with the ground truth."""
-    from ..evaluate import evaluate_meshes, evaluate_weights, expression_labels
-    from ..ground_truth import match_frames, read_correspondences, read_landmarks, read_meshes, read_weights
+    from ..evaluation.evaluate import evaluate_meshes, evaluate_weights, expression_labels
+    from ..evaluation.ground_truth import match_frames, read_correspondences, read_landmarks, read_meshes, read_weights
     from ..rig import load_rig
 
     labels = args.labels or [Path(w).stem for w in args.weights]
@@ -146,7 +146,7 @@ def summary_table(evals) -> str:
 
 
 def group_table(evals) -> str:
-    from ..evaluate import group_rows
+    from ..evaluation.evaluate import group_rows
 
     groups = group_rows(evals[0].expressions or [])
     head = f"{'expression':<22}{'frames':>7}" + "".join(f"{ev.label[:13] + ' cm²':>19}" for ev in evals)
@@ -191,9 +191,9 @@ def _csv(v) -> str:
 
 # ------------------------------------------------------------------ heat map
 def heatmap_rows(evals, rig, positions) -> tuple[list, list[str]]:
-    """Panels (rows = frames, one panel per take) for :func:`solver.heatmap.heatmap_figure`."""
-    from ..heatmap import Panel
-    from ..meshes import triangulate
+    """Panels (rows = frames, one panel per take) for :func:`solver.evaluation.heatmap.heatmap_figure`."""
+    from ..evaluation.heatmap import Panel
+    from ..geometry.meshes import triangulate
 
     tris = triangulate(rig.face_indices, rig.face_offsets)
     rows, labels = [], []
@@ -220,7 +220,7 @@ def heatmap_rows(evals, rig, positions) -> tuple[list, list[str]]:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from ..evaluate import default_regions
+    from ..evaluation.evaluate import default_regions
     from ..rig import load_rig
 
     rig = load_rig(args.rig, args.landmark_vertices)
@@ -249,7 +249,8 @@ def run(args: argparse.Namespace) -> int:
         write_report_csv(args.report, evals)
         print(f"wrote {args.report}")
     if args.heatmap:
-        from ..heatmap import heatmap_figure, write_png
+        from ..evaluation.heatmap import heatmap_figure
+        from ..evaluation.figures import write_png
 
         if not same:
             raise FacecapError("--heatmap needs the --weights files to cover the same frames")

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import math
-import os
 import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..errors import FacecapError, InputFileError
+from ..evaluation.figures import contact_sheet, face_tile, write_png
 from ..settings import DETECTORS, CaptureSettings
 
 HELP = """\
@@ -23,11 +21,6 @@ the solver's CSV (frame,time,x0,y0,…,x67,y67; pixels, 0-based; empty cells = l
 Licence note: the default 'mediapipe' detector (Face Mesh reduced to 68 points) is Apache-2.0. '--detector
 dlib' uses dlib's 68-point model trained on the iBUG 300-W data set, which is for NON-COMMERCIAL use only.
 """
-
-# Landmark groups drawn in the overlay: (first, last, closed, BGR colour)
-GROUPS = [(0, 16, False, (255, 200, 0)), (17, 21, False, (0, 200, 255)), (22, 26, False, (0, 200, 255)),
-          (27, 30, False, (0, 255, 0)), (31, 35, False, (0, 255, 0)), (36, 41, True, (255, 0, 255)),
-          (42, 47, True, (255, 0, 255)), (48, 59, True, (0, 0, 255)), (60, 67, True, (0, 128, 255))]
 
 
 def register(subparsers) -> None:
@@ -42,7 +35,7 @@ def register(subparsers) -> None:
                         "dlib: HOG detector + 68-point predictor, iBUG 300-W model, non-commercial use only)")
     p.add_argument("--aam", help="performer-trained AAM (.npz from 'train-aam') refining every frame")
     p.add_argument("--no-smooth", action="store_true",
-                   help="write raw landmarks (default: Kalman-smoothed, solver.kalman.LandmarkKalman)")
+                   help="write raw landmarks (default: Kalman-smoothed, solver.tracking.kalman.LandmarkKalman)")
     p.add_argument("--no-cnn", action="store_true",
                    help="dlib only: never fall back to the slow CNN face detector when HOG finds no face")
     p.add_argument("--fps", type=float, help="frame rate of an image folder (default 30)")
@@ -55,76 +48,10 @@ def register(subparsers) -> None:
 
 # ----------------------------------------------------------------------------------------- drawing
 
-def draw_landmarks(image: np.ndarray, points: np.ndarray | None, label: str = "") -> np.ndarray:
-    """A copy of ``image`` (BGR) with the 68 points and their contours drawn (anti-aliased, sub-pixel)."""
-    out = image.copy() if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-    scale = max(out.shape[:2]) / 640.0
-    if points is not None:
-        shift = 4  # cv2 sub-pixel drawing: coordinates in 1/16 px
-        q = np.round(np.asarray(points) * (1 << shift)).astype(np.int32)  # integer = pixel centre, as ours
-        thick = max(1, int(round(scale)))
-        for a, b, closed, colour in GROUPS:
-            cv2.polylines(out, [q[a:b + 1]], closed, colour, thick, cv2.LINE_AA, shift)
-        r = max(2, int(round(2 * scale)))
-        for x, y in q:
-            cv2.circle(out, (int(x), int(y)), r << shift, (255, 255, 255), -1, cv2.LINE_AA, shift)
-    if label:
-        fs = 0.5 * max(1.0, scale)
-        cv2.putText(out, label, (6, int(20 * max(1.0, scale))), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0),
-                    3, cv2.LINE_AA)
-        cv2.putText(out, label, (6, int(20 * max(1.0, scale))), cv2.FONT_HERSHEY_SIMPLEX, fs,
-                    (255, 255, 255), 1, cv2.LINE_AA)
-    return out
-
-
-def face_tile(image: np.ndarray, points: np.ndarray | None, label: str, size: int = 256) -> np.ndarray:
-    """A ``size``×``size`` tile: the face region with its points drawn (the whole frame when lost)."""
-    if points is None:
-        h, w = image.shape[:2]
-        s = size / max(h, w)
-        small = cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
-        tile = np.zeros((size, size, 3), np.uint8)
-        y0, x0 = (size - small.shape[0]) // 2, (size - small.shape[1]) // 2
-        tile[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = small if small.ndim == 3 else small[..., None]
-        return draw_landmarks(tile, None, label + " lost")
-    c = 0.5 * (points.min(0) + points.max(0))
-    half = 0.65 * float((points.max(0) - points.min(0)).max())
-    s = size / (2 * half)
-    # affine crop (keeps sub-pixel accuracy of the drawn points; borders outside the frame are black)
-    M = np.array([[s, 0, size / 2 - s * c[0]], [0, s, size / 2 - s * c[1]]])
-    tile = cv2.warpAffine(image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), M,
-                          (size, size), flags=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
-    tp = (np.asarray(points) @ M[:, :2].T) + M[:, 2]  # warpAffine maps pixel centres by M too
-    return draw_landmarks(tile, tp, label)
-
-
-def contact_sheet(tiles: list[np.ndarray], columns: int = 3) -> np.ndarray:
-    """Tiles (equal size) in a grid."""
-    if not tiles:
-        raise FacecapError("no frames to draw")
-    h, w = tiles[0].shape[:2]
-    rows = math.ceil(len(tiles) / columns)
-    cols = min(columns, len(tiles))
-    sheet = np.zeros((rows * h, cols * w, 3), np.uint8)
-    for k, t in enumerate(tiles):
-        r, c = divmod(k, cols)
-        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
-    return sheet
-
-
-def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
-    """Atomic PNG write (:func:`solver.fileio.atomic_write_bytes`)."""
-    from ..fileio import atomic_write_bytes
-
-    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-    if not ok:
-        raise FacecapError(f"{path}: could not encode the PNG")
-    atomic_write_bytes(path, buf.tobytes())
-
 
 # ----------------------------------------------------------------------------------------- progress
 
-class Progress:
+class ProgressLine:
     """A one-line progress bar on stderr, only when stderr is a terminal."""
 
     def __init__(self, total: int, stream=None) -> None:
@@ -155,9 +82,9 @@ def _make_smoother(enabled: bool, fps: float):
     if not enabled:
         return None
     try:
-        from ..kalman import LandmarkKalman  # H1's filter; imported lazily
+        from ..tracking.kalman import LandmarkKalman  # H1's filter; imported lazily
     except ImportError as exc:
-        raise FacecapError(f"smoothing needs solver.kalman.LandmarkKalman ({exc}); use --no-smooth") from None
+        raise FacecapError(f"smoothing needs solver.tracking.kalman.LandmarkKalman ({exc}); use --no-smooth") from None
     return LandmarkKalman(dt=1.0 / fps if fps > 0 else 1 / 30)
 
 
@@ -176,9 +103,9 @@ def _check_out(args) -> str:
 
 
 def run(args) -> int:
-    from ..detectors import DlibSource, MediaPipeSource, _load_aam, landmarks_from_image
-    from ..landmark_io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
-    from ..video import open_video, read_image
+    from ..landmarks.detectors import DlibSource, MediaPipeSource, _load_aam, landmarks_from_image
+    from ..landmarks.io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
+    from ..landmarks.video import open_video, read_image
 
     out = Path(args.out)
     ext = _check_out(args)
@@ -197,7 +124,7 @@ def run(args) -> int:
             raise FacecapError(f"{args.image}: no face found (try --detector mediapipe, or a larger/frontal face)")
         write_landmarks(out, LandmarkTrack.single(pts, img.shape[1], img.shape[0]))
         if args.overlay:
-            write_png(args.overlay, face_tile(img, pts, Path(args.image).name, 512))
+            write_png(args.overlay, face_tile(img, pts, Path(args.image).name, 512), compression=9)
         print(f"landmarks: 1 frame, 0 lost, {1 / dt:.1f} frames/s ({args.detector}) -> {out}")
         return 0
 
@@ -211,7 +138,7 @@ def run(args) -> int:
     n_tiles = max(0, args.overlay_frames) if args.overlay else 0
     wanted = set(np.linspace(0, max(total - 1, 0), n_tiles).round().astype(int).tolist()) if n_tiles else set()
     tiles: list[np.ndarray] = []
-    progress = Progress(total)
+    progress = ProgressLine(total)
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
     n = lost = 0
     t0 = time.perf_counter()
@@ -255,7 +182,7 @@ def run(args) -> int:
     if not csv_writer:
         write_landmarks(out, LandmarkTrack.from_frames(json_rows, reader.width, reader.height))
     if args.overlay and tiles:
-        write_png(args.overlay, contact_sheet(tiles))
+        write_png(args.overlay, contact_sheet(tiles), compression=9)
     mode = args.detector + (" + AAM" if aam is not None else "") + (", raw" if args.no_smooth else ", smoothed")
     print(f"landmarks: {n} frames, {lost} lost, {n / dt:.1f} frames/s ({mode}) -> {out}")
     if lost == n:

@@ -5,7 +5,7 @@
 
 Live Link Face channels are mapped onto the rig's shapes by name (unknown names are reported);
 marker captures are solved into the rig's weights with the paper's bounded L1/Tikhonov 3D fit
-(:mod:`solver.markers`; :mod:`solver.training` gathers both). Prints the frames used, clusters per region, bandwidths and the time.
+(:mod:`solver.prior.markers`; :mod:`solver.prior.training` gathers both). Prints the frames used, clusters per region, bandwidths and the time.
 """
 
 from __future__ import annotations
@@ -15,13 +15,14 @@ import math
 import time
 
 from ..errors import FacecapError
+from . import add_rig_arguments
 
 
 def run(args: argparse.Namespace) -> int:
     from ..fileio import check_output_path
-    from ..prior import KDEPrior
+    from ..prior.kde import KDEPrior
     from ..rig import load_rig
-    from ..training import collect_training_weights
+    from ..prior.training import collect_training_weights
 
     check_output_path(args.out, [args.rig, args.landmark_vertices, args.marker_map,
                                  *(args.captures or []), *(args.markers or [])])
@@ -52,8 +53,7 @@ def run(args: argparse.Namespace) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("train-prior", help="learn the KDE weight prior from prior 3D captures",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--rig", required=True, help="rig: OBJ-set folder or .npz")
-    p.add_argument("--landmark-vertices", help="JSON with the rig's 68 landmark vertex indices")
+    add_rig_arguments(p)
     p.add_argument("--captures", nargs="+", metavar="CSV", help="Live Link Face CSV takes")
     p.add_argument("--markers", nargs="+", metavar="FILE", help="marker trajectories (.csv or .c3d)")
     p.add_argument("--marker-map", metavar="JSON",

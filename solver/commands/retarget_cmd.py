@@ -4,7 +4,7 @@
         [--target-names NAME … | --target-rig RIG] [--format rig|llf] [--lost hold|interpolate|zero|drop]
 
 ``W.csv`` is a facecap weights CSV (``solve``'s rig layout) or a Live Link Face take. ``--mapping``
-is a mapping JSON (:mod:`solver.mapping`) or a preset: ``arkit52``, ``livelinkface``,
+is a mapping JSON (:mod:`solver.retarget.mapping`) or a preset: ``arkit52``, ``livelinkface``,
 ``ict-facekit`` (aliases arkit, llf, ict). The target shapes are the mapping's own list unless
 ``--target-names`` (names, or one text file of names) or ``--target-rig`` (an OBJ-set folder or rig
 ``.npz``; only its shape names are used) gives them. ``--format rig`` (default) writes facecap's
@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FacecapError, InputFileError, read_input_text
+from ..errors import FacecapError, InputFileError
+from ..fileio import read_input_text
 
 
 def register(subparsers) -> None:
@@ -62,9 +63,9 @@ def _target_names(args) -> list[str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..livelink import head_ypr_from_livelink, read_livelink_csv, write_livelink_csv, write_weights_csv
-    from ..mapping import load_mapping
-    from ..retarget import retarget_take
+    from ..retarget.livelink import head_ypr_from_livelink, read_livelink_csv, write_livelink_csv, write_weights_csv
+    from ..retarget.mapping import load_mapping
+    from ..retarget.retargeter import retarget_take
 
     from ..fileio import check_output_path
 

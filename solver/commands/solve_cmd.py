@@ -12,7 +12,7 @@ Kalman → PnP → joint pose+weight Gauss–Newton → pose Kalman per frame); 
 yaw/pitch/roll from the solved pose and a ``frame`` column, frames without a face as empty cells.
 ``--format llf`` writes a true Live Link Face CSV (the app's 63 columns in its order, the rig's
 shapes mapped to ARKit channels, head pose in the app's signs; see
-:func:`solver.livelink.write_livelink_csv`). Without ``--camera`` the intrinsics are guessed from the image
+:func:`solver.retarget.livelink.write_livelink_csv`). Without ``--camera`` the intrinsics are guessed from the image
 size (of the video, or the ``# width=… height=…`` line of the landmark CSV); a camera calibrated at
 another resolution is rescaled to the take's.
 """
@@ -26,13 +26,13 @@ import numpy as np
 
 from ..errors import FacecapError, one_line
 from ..options import add_arguments, given_options, settings_from_args
+from . import add_rig_arguments
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="solve blendshape weights + head pose from landmarks or a video",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--rig", required=True, help="rig: OBJ-set folder or rig .npz")
-    p.add_argument("--landmark-vertices", help="JSON with the rig's 68 landmark vertex indices (iBUG order)")
+    add_rig_arguments(p)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="landmark file (solver CSV frame,time,x0,y0,…; OpenFace CSV; .pts; JSON)")
     src.add_argument("--video", help="video file or image folder: detect landmarks first")
@@ -69,7 +69,7 @@ def _load_rig(args):
 
 def _load_prior(args, rig, settings):
     """The prior term for the fit, or None; the command line asks for an explicit choice."""
-    from ..session import build_prior
+    from ..take import build_prior
 
     given = given_options(args)
     if args.prior:
@@ -88,8 +88,8 @@ def _load_prior(args, rig, settings):
 
 
 def _take(args, settings):
-    from ..landmark_io import read_landmarks
-    from ..session import TakeSource
+    from ..landmarks.io import read_landmarks
+    from ..take import TakeSource
 
     if args.landmarks:
         return TakeSource.from_track(read_landmarks(args.landmarks), args.landmarks)
@@ -98,7 +98,8 @@ def _take(args, settings):
 
 def run(args: argparse.Namespace) -> int:
     from ..fileio import check_output_path
-    from ..session import CaptureSession, resolve_camera
+    from ..session import CaptureSession
+    from ..take import resolve_camera
 
     inputs = [args.landmarks, args.video, args.rig, args.landmark_vertices, args.camera, args.prior, args.aam]
     check_output_path(args.out, inputs)

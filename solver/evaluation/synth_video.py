@@ -1,0 +1,419 @@
+"""Synthetic expressive face videos with exact landmarks, made by warping one real photo.
+
+A photo with 68 annotated iBUG landmarks is warped (piecewise-affine, :mod:`solver.geometry.warp`) through a
+sequence of landmark configurations: an expression offset per frame plus a small head motion
+(similarity transform). A ring of points around the face moves rigidly with the head and the frame
+border stays fixed, so the background warps smoothly and the deformation stays on the face. The true
+landmarks of every frame are known exactly, which makes the video a ground truth for landmark
+detectors and the AAM (see ``benchmarks/bench_aam.py``).
+
+Expression offsets come from either
+
+* :func:`procedural_expression_offsets` — built in, needs no data: jaw open, smile, pucker, brow raise,
+  frown, blinks/winks, mouth and jaw sideways, lip stretch as parametric displacements of the 68 points
+  in a face-aligned frame scaled by the inter-ocular distance, keyed randomly and blended smoothly; or
+* :func:`rig_expression_offsets` — a blendshape rig's landmark deltas (e.g. ICT-FaceKit driven by a
+  Live Link Face take) projected frontally and carried into the photo by a similarity transform.
+
+Caveat: the warp is the same piecewise-affine family an AAM uses, and texture never changes except by
+the optional photometric variation, noise and blur — real faces wrinkle, shade and show teeth.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from ..errors import FacecapError, InputFileError
+from ..fileio import atomic_path
+from ..geometry.align import umeyama
+from ..geometry.warp import delaunay_triangles, face_ring_points, frame_border_points, warp_fast
+
+OUTER_EYE = (36, 45)
+_JAW = np.arange(17)
+
+
+# ----------------------------------------------------------------------------- geometry helpers
+
+def interocular(points: np.ndarray) -> float:
+    """Distance between the outer eye corners (iBUG 36 and 45)."""
+    p = np.asarray(points, dtype=np.float64)
+    return float(np.linalg.norm(p[OUTER_EYE[1]] - p[OUTER_EYE[0]]))
+
+
+def face_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(origin, ex, ey, d)``: eye midpoint, unit axis along the eyes, unit axis down the face, IOD."""
+    p = np.asarray(points, dtype=np.float64)
+    ex = p[45] - p[36]
+    d = float(np.linalg.norm(ex))
+    if not np.isfinite(d) or d < 1.0:
+        raise FacecapError("landmarks: the outer eye corners (points 36 and 45) coincide or are missing")
+    ex = ex / d
+    ey = np.array([-ex[1], ex[0]])  # image y points down, so this is "down the face"
+    return 0.5 * (p[36] + p[45]), ex, ey, d
+
+
+def frame_face(image: np.ndarray, landmarks68: np.ndarray, size: tuple[int, int] = (640, 360),
+               iod: float = 80.0, centre: tuple[float, float] = (0.5, 0.45)) -> tuple[np.ndarray, np.ndarray]:
+    """Rescale and crop ``image`` to ``size`` (width, height) with the face's IOD at ``iod`` pixels.
+
+    Returns ``(image, landmarks)`` in the new frame. Downscaling uses area averaging (no aliasing).
+    """
+    pts = np.asarray(landmarks68, dtype=np.float64)
+    scale = iod / interocular(pts)
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=interp)
+    # pixel centres: x_new = (x + 0.5)·scale − 0.5
+    p = (pts + 0.5) * scale - 0.5
+    c = 0.5 * (p.min(0) + p.max(0))
+    shift = np.array([size[0] * centre[0], size[1] * centre[1]]) - c
+    M = np.array([[1, 0, shift[0]], [0, 1, shift[1]]], dtype=np.float64)
+    out = cv2.warpAffine(small, M, (int(size[0]), int(size[1])), flags=cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REFLECT)
+    return out, p + shift
+
+
+# ----------------------------------------------------------------------------- expression models
+
+def _channel_fields(points: np.ndarray) -> dict[str, np.ndarray]:
+    """Unit displacement fields (68, 2) in face units (x along the eyes, y down) per expression."""
+    p = np.asarray(points, dtype=np.float64)
+    o, ex, ey, d = face_axes(p)
+    local = np.c_[(p - o) @ ex, (p - o) @ ey] / d  # landmarks in face units
+
+    def field(entries: dict) -> np.ndarray:
+        f = np.zeros((68, 2))
+        for idx, v in entries.items():
+            f[list(np.atleast_1d(idx))] += v
+        return f
+
+    prof = np.sin(np.pi * _JAW / 16.0) ** 1.5  # 0 at the ears, 1 at the chin
+    jaw = np.zeros((68, 2))
+    jaw[_JAW, 1] = 0.30 * prof
+    jaw[[55, 56, 57, 58, 59], 1] += [0.17, 0.23, 0.25, 0.23, 0.17]
+    jaw[[65, 66, 67], 1] += [0.22, 0.24, 0.22]
+    jaw[[48, 54, 60, 64], 1] += 0.10
+    jaw[[48, 60], 0] += 0.02
+    jaw[[54, 64], 0] -= 0.02
+    jaw[[50, 51, 52, 61, 62, 63], 1] -= 0.01
+    jaw[[31, 32, 33, 34, 35], 1] += 0.005
+
+    smile = field({(48, 60): [-0.08, -0.05], (54, 64): [0.08, -0.05], (49, 59): [-0.04, -0.025],
+                   (53, 55): [0.04, -0.025], (50, 58, 61, 67): [-0.015, -0.01],
+                   (52, 56, 63, 65): [0.015, -0.01], (40, 41, 46, 47): [0.0, -0.015],
+                   (3, 4): [-0.012, 0.0], (12, 13): [0.012, 0.0], (31,): [-0.01, -0.01],
+                   (35,): [0.01, -0.01]})
+    pucker = field({(48, 60): [0.07, 0.0], (54, 64): [-0.07, 0.0], (49, 59): [0.035, 0.0],
+                    (53, 55): [-0.035, 0.0], (50, 51, 52): [0.0, -0.015], (56, 57, 58): [0.0, 0.02],
+                    (61, 62, 63): [0.0, 0.01], (65, 66, 67): [0.0, -0.005]})
+    brow = field({(17, 26): [0.0, -0.07], (18, 25): [0.0, -0.09], (19, 20, 23, 24): [0.0, -0.11],
+                  (21, 22): [0.0, -0.10], (37, 38, 43, 44): [0.0, -0.012]})
+    frown = field({(20,): [0.02, 0.04], (21,): [0.035, 0.055], (22,): [-0.035, 0.055],
+                   (23,): [-0.02, 0.04], (19, 24): [0.0, 0.02], (37, 38, 43, 44): [0.0, 0.01]})
+    mouth_side = np.zeros((68, 2))
+    mouth_side[48:68, 0] = 0.06
+    mouth_side[[54, 64], 0] += 0.02  # the leading corner stretches
+    jaw_side = np.zeros((68, 2))
+    jaw_side[_JAW, 0] = 0.06 * prof
+    jaw_side[[55, 56, 57, 58, 59, 65, 66, 67], 0] = 0.045
+    stretch = field({(48, 60): [-0.06, 0.01], (54, 64): [0.06, 0.01], (49, 59): [-0.03, 0.0],
+                     (53, 55): [0.03, 0.0], (50, 51, 52): [0.0, 0.012], (56, 57, 58): [0.0, -0.012],
+                     (5, 6): [-0.01, 0.0], (10, 11): [0.01, 0.0]})
+    blink_r = np.zeros((68, 2))  # image-left eye, performer's right (36–41)
+    blink_r[[37, 38]] = 0.9 * (local[[41, 40]] - local[[37, 38]])
+    blink_r[[40, 41], 1] = -0.01
+    blink_l = np.zeros((68, 2))  # image-right eye, performer's left (42–47)
+    blink_l[[43, 44]] = 0.9 * (local[[47, 46]] - local[[43, 44]])
+    blink_l[[46, 47], 1] = -0.01
+    return dict(jaw_open=jaw, smile=smile, pucker=pucker, brow_raise=brow, frown=frown,
+                mouth_side=mouth_side, jaw_side=jaw_side, stretch=stretch,
+                blink_right=blink_r, blink_left=blink_l)
+
+
+EXPRESSION_CHANNELS = ("jaw_open", "smile", "pucker", "brow_raise", "frown", "mouth_side",
+                       "jaw_side", "stretch", "blink_right", "blink_left")
+_SIGNED = {"mouth_side", "jaw_side"}
+
+
+def _smooth_keys(n_frames: int, rng: np.random.Generator, hold: tuple[int, int] = (10, 22)
+                 ) -> np.ndarray:
+    """Random expression weights ``(T, C)``: keyed poses blended with a smoothstep."""
+    chans = [c for c in EXPRESSION_CHANNELS if not c.startswith("blink")]
+    keys_t, keys_w = [0], [np.zeros(len(chans))]
+    t = 0
+    while t < n_frames:
+        t += int(rng.integers(hold[0], hold[1] + 1))
+        w = np.zeros(len(chans))
+        if rng.random() > 0.12:  # sometimes return to neutral
+            active = rng.choice(len(chans), size=int(rng.integers(1, 4)), replace=False)
+            w[active] = rng.uniform(0.35, 1.0, size=len(active))
+            for i in active:
+                if chans[i] in _SIGNED and rng.random() < 0.5:
+                    w[i] = -w[i]
+            if chans.index("smile") in active and chans.index("pucker") in active:
+                w[chans.index("pucker")] = 0.0  # contradictory
+        keys_t.append(t)
+        keys_w.append(w)
+    kt = np.array(keys_t, dtype=np.float64)
+    kw = np.array(keys_w)
+    frames = np.arange(n_frames, dtype=np.float64)
+    seg = np.clip(np.searchsorted(kt, frames, side="right") - 1, 0, len(kt) - 2)
+    u = (frames - kt[seg]) / (kt[seg + 1] - kt[seg])
+    u = u * u * (3 - 2 * u)
+    weights = kw[seg] * (1 - u)[:, None] + kw[seg + 1] * u[:, None]
+    # blinks: short events on both eyes, sometimes a wink
+    blinks = np.zeros((n_frames, 2))
+    t = int(rng.integers(5, 40))
+    while t < n_frames:
+        length = int(rng.integers(4, 8))
+        shape = np.sin(np.linspace(0, np.pi, length)) ** 0.7
+        which = [0, 1] if rng.random() < 0.75 else [int(rng.integers(0, 2))]
+        amp = rng.uniform(0.6, 1.0)
+        end = min(n_frames, t + length)
+        for e in which:
+            blinks[t:end, e] = np.maximum(blinks[t:end, e], amp * shape[:end - t])
+        t += int(rng.integers(25, 90))
+    return np.c_[weights, blinks]
+
+
+def procedural_expression_offsets(landmarks68: np.ndarray, n_frames: int, seed: int = 0,
+                                  scale: float = 1.0) -> np.ndarray:
+    """Expression offsets ``(T, 68, 2)`` in pixels for a face with these neutral landmarks.
+
+    Needs no data: ten parametric expression channels (see :data:`EXPRESSION_CHANNELS`) keyed at random
+    every 10–22 frames (1–3 channels at a time, weights 0.35–1) and blended smoothly, plus blinks.
+    Displacements scale with the inter-ocular distance and follow the face's in-plane orientation.
+    """
+    pts = np.asarray(landmarks68, dtype=np.float64)
+    _, ex, ey, d = face_axes(pts)
+    fields = _channel_fields(pts)
+    basis = np.stack([fields[c] for c in EXPRESSION_CHANNELS])  # (C, 68, 2) face units
+    rng = np.random.default_rng(seed)
+    w = _smooth_keys(int(n_frames), rng) * scale
+    local = np.tensordot(w, basis, axes=1)  # (T, 68, 2)
+    return d * (local[..., :1] * ex + local[..., 1:] * ey)
+
+
+def rig_expression_offsets(rig, weights: np.ndarray, landmarks68: np.ndarray) -> np.ndarray:
+    """Expression offsets ``(T, 68, 2)`` in pixels from a rig's landmark deltas driven by ``weights``.
+
+    The rig's 68 landmark vertices are projected frontally (x right, y down = −rig y) and carried onto
+    the photo by the similarity that best maps the projected neutral onto ``landmarks68``.
+    """
+    neutral, deltas = rig.landmark_basis()
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != deltas.shape[0]:
+        raise FacecapError(f"rig weights must be (T, {deltas.shape[0]}), got {w.shape}")
+    flip = np.array([1.0, -1.0])
+    s, R, _ = umeyama(neutral[:, :2] * flip, landmarks68)
+    d2 = deltas[..., :2] * flip  # (N, 68, 2)
+    local = np.tensordot(w, d2, axes=1)  # (T, 68, 2)
+    return s * local @ R.T
+
+
+def livelink_rig_offsets(rig, take, landmarks68: np.ndarray, n_frames: int,
+                         step: int | None = None) -> np.ndarray:
+    """Expression offsets ``(n_frames, 68, 2)`` from a Live Link Face take driving a rig.
+
+    ``take`` is a :class:`solver.retarget.livelink.Take` or a CSV path; its ARKit channels are mapped onto the
+    rig's shapes by name (:func:`solver.names.map_shape_names`), clipped to [0, 1], and every
+    ``step``-th row is used (default: spread ``n_frames`` rows over the whole take, so a
+    range-of-motion take shows its whole range).
+    """
+    from ..retarget.livelink import read_livelink_csv
+    from ..names import map_shape_names
+
+    if not hasattr(take, "weights"):
+        take = read_livelink_csv(take)
+    w = np.clip(map_shape_names(take.names, rig.names).apply(take.weights), 0.0, 1.0)
+    step = max(1, len(w) // int(n_frames)) if step is None else int(step)
+    w = w[::step][:n_frames]
+    if len(w) < n_frames:
+        raise FacecapError(f"the take has only {len(w)} rows at step {step}; "
+                           f"{n_frames} frames were asked for")
+    return rig_expression_offsets(rig, w, landmarks68)
+
+
+def head_motion(n_frames: int, rng: np.random.Generator, amount: float = 1.0) -> np.ndarray:
+    """Per-frame ``(angle rad, log scale, tx, ty)`` ``(T, 4)``; translations in IOD units.
+
+    Sums of two slow sinusoids per parameter: about ±5°, ±4 % scale, ±0.25 IOD sideways.
+    """
+    t = np.arange(n_frames, dtype=np.float64)
+    amp = np.array([np.deg2rad(5.0), 0.04, 0.25, 0.15]) * amount
+    out = np.zeros((n_frames, 4))
+    for k in range(4):
+        for _ in range(2):
+            period = rng.uniform(40, 140)
+            out[:, k] += 0.5 * amp[k] * np.sin(2 * np.pi * t / period + rng.uniform(0, 2 * np.pi))
+    return out - out[:1]  # start at the photo's pose
+
+
+def _apply_similarity(points: np.ndarray, centre: np.ndarray, motion: np.ndarray, d: float) -> np.ndarray:
+    ang, logs, tx, ty = motion
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.exp(logs) * np.array([[c, -s], [s, c]])
+    return (points - centre) @ R.T + centre + d * np.array([tx, ty])
+
+
+# ----------------------------------------------------------------------------- rendering
+
+def _as_bgr(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise FacecapError(f"image must be (H, W), (H, W, 3) or (H, W, 4), got {img.shape}")
+    if img.shape[2] == 4:
+        img = img[..., :3]
+    if img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(img)
+
+
+def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int, seed: int = 0,
+                      offsets: np.ndarray | None = None, head_amount: float = 1.0,
+                      expression_scale: float = 1.0, photometric: float = 0.0,
+                      noise_sigma: float = 0.0, blur_sigma: float = 0.0, warp: str = "pwa"
+                      ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Yield ``(frame BGR uint8, true landmarks (68, 2))`` for each synthetic frame.
+
+    ``offsets`` (T, 68, 2) pixel expression offsets (default: :func:`procedural_expression_offsets`).
+    ``warp``: ``"pwa"`` — piecewise-affine over the Delaunay mesh of the landmarks, ring and border
+    (the AAM's own warp family); ``"smooth"`` — a thin-plate spline through the same points, applied
+    as a piecewise-affine warp over a fine mesh (a lattice every 0.12 IOD inside the face ring, moved
+    by the spline), so texture inside each landmark triangle bends non-affinely, as the AAM cannot
+    model exactly. The landmarks are mesh vertices either way, so they stay exact.
+    ``photometric`` (0–1) scales a per-frame gain, bias and left–right lighting gradient;
+    ``noise_sigma`` adds Gaussian pixel noise (grey levels); ``blur_sigma`` a Gaussian blur (pixels).
+    """
+    img = _as_bgr(image)
+    if warp not in ("pwa", "smooth"):
+        raise FacecapError(f"warp must be 'pwa' or 'smooth', got {warp!r}")
+    pts = np.asarray(landmarks68, dtype=np.float64)
+    if pts.shape != (68, 2) or not np.isfinite(pts).all():
+        raise FacecapError(f"landmarks68 must be 68 finite (x, y) points, got shape {pts.shape}")
+    n_frames = int(n_frames)
+    if n_frames < 1:
+        raise FacecapError(f"n_frames must be at least 1, got {n_frames}")
+    h, w = img.shape[:2]
+    rng = np.random.default_rng(seed)
+    if offsets is None:
+        offsets = procedural_expression_offsets(pts, n_frames, seed=seed, scale=expression_scale)
+    else:
+        offsets = np.asarray(offsets, dtype=np.float64) * expression_scale
+        if offsets.shape != (n_frames, 68, 2):
+            raise FacecapError(f"offsets must be ({n_frames}, 68, 2), got {offsets.shape}")
+    motion = head_motion(n_frames, rng, head_amount)
+    _, _, _, d = face_axes(pts)
+    centre = pts.mean(0)
+    ring = face_ring_points(pts, scale=1.7, n=18)
+    border = frame_border_points(w, h, per_side=4)
+    src = np.vstack([pts, ring, border])
+    if warp == "smooth":
+        grid = _interior_grid(pts, ring, d)
+        src_all = np.vstack([src, grid])
+        tris = delaunay_triangles(src_all)
+    else:
+        tris = delaunay_triangles(src)
+    inner_gap0 = np.linalg.norm(pts[[61, 62, 63]] - pts[[67, 66, 65]], axis=1).mean()
+    xs = (np.arange(w) - w / 2) / w
+    for t in range(n_frames):
+        face = _apply_similarity(pts + offsets[t], centre, motion[t], d)
+        ring_t = _apply_similarity(ring, centre, motion[t], d)
+        dst = np.vstack([face, ring_t, border])
+        if warp == "smooth":
+            dst_all = np.vstack([dst, _smooth_vertices(src, dst, grid)])
+            frame = warp_fast(img, src_all, dst_all, tris, (h, w)).astype(np.float32)
+        else:
+            frame = warp_fast(img, src, dst, tris, (h, w)).astype(np.float32)
+        gap = np.linalg.norm(face[[61, 62, 63]] - face[[67, 66, 65]], axis=1).mean() - inner_gap0
+        if gap > 0.5:  # an opening mouth shows a dark interior, not stretched lips
+            mask = np.zeros((h, w), np.float32)
+            cv2.fillPoly(mask, [np.round(face[60:68] * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
+            mask = cv2.GaussianBlur(mask, (0, 0), 1.0)
+            dark = 0.6 * min(1.0, gap / (0.15 * d))  # multiplicative: teeth stay visible
+            frame *= (1.0 - dark * mask)[..., None]
+        if photometric > 0:
+            gain = 1.0 + photometric * rng.uniform(-0.15, 0.15)
+            bias = photometric * rng.uniform(-12, 12)
+            grad = photometric * rng.uniform(-0.2, 0.2)
+            frame = frame * (gain + grad * xs)[None, :, None] + bias
+        if blur_sigma > 0:
+            frame = cv2.GaussianBlur(frame, (0, 0), blur_sigma)
+        if noise_sigma > 0:
+            frame = frame + noise_sigma * rng.standard_normal(size=frame.shape, dtype=np.float32)
+        yield np.clip(frame + 0.5, 0, 255).astype(np.uint8), face
+
+
+def _interior_grid(landmarks: np.ndarray, ring: np.ndarray, d: float) -> np.ndarray:
+    """Lattice points (spacing ≈ 0.12 IOD) inside the face ring, at least 0.06 IOD from any landmark."""
+    from scipy.spatial import Delaunay, cKDTree
+
+    step = 0.12 * d
+    lo, hi = ring.min(0), ring.max(0)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step))
+    grid = np.c_[gx.ravel(), gy.ravel()]
+    grid = grid[Delaunay(ring).find_simplex(grid) >= 0]
+    near = cKDTree(np.vstack([landmarks, ring])).query(grid)[0]
+    return grid[near > 0.06 * d]
+
+
+def _smooth_vertices(src_ctrl: np.ndarray, dst_ctrl: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Where the grid points go under the thin-plate spline through the control points.
+
+    Control points closer than 1.5 px to an earlier one are left out of the spline: a closed mouth
+    has coincident inner-lip points that move apart, which no continuous spline can follow (the
+    landmark mesh itself still places them exactly).
+    """
+    from scipy.interpolate import RBFInterpolator
+    from scipy.spatial import cKDTree
+
+    keep = np.ones(len(src_ctrl), bool)
+    for i, j in sorted(cKDTree(src_ctrl).query_pairs(1.5)):
+        if keep[i]:
+            keep[j] = False
+    rbf = RBFInterpolator(src_ctrl[keep], (dst_ctrl - src_ctrl)[keep], kernel="thin_plate_spline")
+    return grid + rbf(grid)
+
+
+def make_expression_video(image: np.ndarray, landmarks68: np.ndarray, out_path: str | os.PathLike,
+                          n_frames: int, seed: int = 0, fps: float = 30.0,
+                          landmarks_csv: str | os.PathLike | None = None, **kwargs
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Write a synthetic expressive video of the face in ``image`` and return its true landmarks.
+
+    ``image`` BGR (or grey) photo with landmarks ``landmarks68`` (68, 2), 0-based pixels. The video is
+    written with ``cv2.VideoWriter`` (mp4v) to a temporary file and renamed into place. Extra keyword
+    arguments go to :func:`expression_frames` (``offsets``, ``head_amount``, ``expression_scale``,
+    ``photometric``, ``noise_sigma``, ``blur_sigma``). With ``landmarks_csv`` the true landmarks are
+    also written as a solver landmark CSV.
+
+    Returns ``(true_landmarks (T, 68, 2), times (T,))``.
+    """
+    out_path = Path(out_path)
+    if not out_path.parent.exists():
+        raise InputFileError(f"{out_path}: folder {out_path.parent} does not exist")
+    img = _as_bgr(image)
+    h, w = img.shape[:2]
+    truth = []
+    with atomic_path(out_path, suffix=out_path.suffix or ".mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+        if not writer.isOpened():
+            raise InputFileError(f"{out_path}: OpenCV cannot write an mp4v video here (try a .mp4 name)")
+        try:
+            for frame, pts in expression_frames(img, landmarks68, n_frames, seed=seed, **kwargs):
+                writer.write(frame)
+                truth.append(pts)
+        finally:
+            writer.release()
+    true = np.stack(truth)
+    times = np.arange(len(true)) / float(fps)
+    if landmarks_csv is not None:
+        from ..landmarks.io import LandmarkTrack, write_landmarks_csv
+        write_landmarks_csv(landmarks_csv, LandmarkTrack(np.arange(len(true)), times, true, w, h))
+    return true, times
