@@ -278,8 +278,8 @@ def _as_bgr(image: np.ndarray) -> np.ndarray:
 def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int, seed: int = 0,
                       offsets: np.ndarray | None = None, head_amount: float = 1.0,
                       expression_scale: float = 1.0, photometric: float = 0.0,
-                      noise_sigma: float = 0.0, blur_sigma: float = 0.0, warp: str = "pwa"
-                      ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+                      noise_sigma: float = 0.0, blur_sigma: float = 0.0, warp: str = "pwa",
+                      eyelids: bool = False) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Yield ``(frame BGR uint8, true landmarks (68, 2))`` for each synthetic frame.
 
     ``offsets`` (T, 68, 2) pixel expression offsets (default: :func:`procedural_expression_offsets`).
@@ -290,6 +290,8 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
     model exactly. The landmarks are mesh vertices either way, so they stay exact.
     ``photometric`` (0–1) scales a per-frame gain, bias and left–right lighting gradient;
     ``noise_sigma`` adds Gaussian pixel noise (grey levels); ``blur_sigma`` a Gaussian blur (pixels).
+    ``eyelids``: draw closing eyes as lids (:func:`shade_closed_eyelids`); the warp alone only
+    squashes the open eye into a dark slit, which detectors read as a half-open eye.
     """
     img = _as_bgr(image)
     if warp not in ("pwa", "smooth"):
@@ -321,6 +323,8 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
     else:
         tris = delaunay_triangles(src)
     inner_gap0 = np.linalg.norm(pts[[61, 62, 63]] - pts[[67, 66, 65]], axis=1).mean()
+    eye_gaps0 = eye_gaps(pts)
+    skin = lid_colours(img, pts) if eyelids else None
     xs = (np.arange(w) - w / 2) / w
     for t in range(n_frames):
         face = _apply_similarity(pts + offsets[t], centre, motion[t], d)
@@ -338,6 +342,8 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
             mask = cv2.GaussianBlur(mask, (0, 0), 1.0)
             dark = 0.6 * min(1.0, gap / (0.15 * d))  # multiplicative: teeth stay visible
             frame *= (1.0 - dark * mask)[..., None]
+        if eyelids:
+            shade_closed_eyelids(frame, face, eye_gaps0, skin)
         if photometric > 0:
             gain = 1.0 + photometric * rng.uniform(-0.15, 0.15)
             bias = photometric * rng.uniform(-12, 12)
@@ -348,6 +354,85 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
         if noise_sigma > 0:
             frame = frame + noise_sigma * rng.standard_normal(size=frame.shape, dtype=np.float32)
         yield np.clip(frame + 0.5, 0, 255).astype(np.uint8), face
+
+
+EYES = ((36, 37, 38, 39, 40, 41), (42, 43, 44, 45, 46, 47))
+_UPPER_LOWER = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
+
+
+def eye_gaps(points: np.ndarray) -> np.ndarray:
+    """Mean upper-to-lower lid distance (2,) of each eye (iBUG 37–41/38–40 and 43–47/44–46)."""
+    p = np.asarray(points, np.float64)
+    return np.array([np.mean([np.linalg.norm(p[u] - p[l]) for u, l in pairs]) for pairs in _UPPER_LOWER])
+
+
+def eyelid_closure(points: np.ndarray, open_gaps: np.ndarray) -> np.ndarray:
+    """How far each eye is shut (2,), 0 = as open as ``open_gaps``, 1 = lids touching."""
+    return np.clip(1.0 - eye_gaps(points) / np.maximum(np.asarray(open_gaps, np.float64), 1e-6), 0.0, 1.0)
+
+
+def lid_colours(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Mean BGR colour (2, 3) of each eye's upper-lid skin in a photo with open eyes: a band
+    0.05–0.12 inter-ocular distances above the upper lid (below the brow)."""
+    img = np.asarray(image, np.float32)
+    p = np.asarray(points, np.float64)
+    _, _, ey, d = face_axes(p)
+    out = np.zeros((2, 3))
+    for k, eye in enumerate(EYES):
+        upper = p[list(eye[:4])]
+        band = np.vstack([upper - ey * 0.05 * d, (upper - ey * 0.12 * d)[::-1]])
+        mask = np.zeros(img.shape[:2], np.uint8)
+        cv2.fillPoly(mask, [np.round(band * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        out[k] = img[mask > 0].mean(0) if mask.any() else img.reshape(-1, 3).mean(0)
+    return out
+
+
+def shade_closed_eyelids(frame: np.ndarray, points: np.ndarray, open_gaps: np.ndarray,
+                         skin: np.ndarray, start: float = 0.35, full: float = 0.85) -> np.ndarray:
+    """Paint closing eyes as lids, in place on a float32 BGR ``frame``; returns the lid opacity (2,).
+
+    The piecewise-affine warp moves the lid landmarks but keeps the eye's own texture (lashes, iris,
+    sclera) squashed between them, so a shut eye stays a dark slit that detectors read as half
+    open. Here, once an eye's closure (:func:`eyelid_closure`) passes ``start``, the slit and the lid
+    margins around it fade to the lid-skin colour ``skin`` (2, 3) (:func:`lid_colours` of the
+    photo), with a thin lash line where the lids meet; fully so at ``full``. Why hand-written: no
+    library draws eyelids; this is a shading rule, the lid landmarks still come from the rig.
+    """
+    p = np.asarray(points, np.float64)
+    h, w = frame.shape[:2]
+    _, _, ey, d = face_axes(p)
+    out = np.zeros(2)
+    for k, (eye, c) in enumerate(zip(EYES, eyelid_closure(p, open_gaps))):
+        u = np.clip((c - start) / (full - start), 0.0, 1.0)
+        alpha = u * u * (3 - 2 * u)
+        out[k] = alpha
+        if alpha <= 0:
+            continue
+        upper = p[list(eye[:4])] - ey * 0.05 * d               # corners and upper lid, raised
+        lower = p[[eye[3], eye[4], eye[5], eye[0]]] + ey * 0.025 * d
+        ring = np.vstack([upper, lower])
+        x0, y0 = np.floor(ring.min(0)).astype(int) - 3
+        x1, y1 = np.ceil(ring.max(0)).astype(int) + 4
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        roi = frame[y0:y1, x0:x1]
+        off = np.array([x0, y0])
+        mask = np.zeros(roi.shape[:2], np.float32)
+        cv2.fillPoly(mask, [np.round((ring - off) * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
+        mask = cv2.GaussianBlur(mask, (0, 0), max(0.6, 0.012 * d)) * alpha
+        roi *= (1.0 - mask)[..., None]
+        roi += mask[..., None] * np.asarray(skin[k], np.float32)[None, None, :]
+        # the lash line where the lids meet: through the corners and the lid midpoints
+        # (closed lids meet low, nearer the lower lid's curve)
+        mid = np.vstack([p[eye[0]], 0.35 * p[eye[1]] + 0.65 * p[eye[5]], 0.35 * p[eye[2]] + 0.65 * p[eye[4]],
+                         p[eye[3]]])
+        lash = np.zeros(roi.shape[:2], np.float32)
+        cv2.polylines(lash, [np.round((mid - off) * 16).astype(np.int32)], False, 1.0,
+                      max(1, int(round(0.018 * d))), cv2.LINE_AA, 4)
+        lash = cv2.GaussianBlur(lash, (0, 0), 0.6) * (0.8 * alpha)
+        roi *= (1.0 - lash)[..., None]
+    return out
 
 
 def _interior_grid(landmarks: np.ndarray, ring: np.ndarray, d: float) -> np.ndarray:

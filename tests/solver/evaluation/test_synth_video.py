@@ -182,3 +182,34 @@ def test_smooth_warp_handles_coincident_points_and_stays_close_to_pwa():
         assert np.abs(fa.astype(float) - fb.astype(float)).mean() < 3.0
     with pytest.raises(FacecapError, match="warp"):
         list(expression_frames(img, pts, 2, warp="tps"))
+
+
+def test_eyelids_cover_a_shut_eye_and_leave_open_eyes_alone():
+    from solver.evaluation.synth_video import eye_gaps, eyelid_closure, lid_colours, shade_closed_eyelids
+
+    img, pts = toy_face()
+    shut = pts.copy()
+    shut[[37, 38]] = pts[[41, 40]] - [0, 0.5]                # right eye shut, left eye open
+    closure = eyelid_closure(shut, eye_gaps(pts))
+    assert closure[0] > 0.9 and closure[1] == 0
+    skin = lid_colours(img, pts)
+    frame = img.astype(np.float32)
+    alpha = shade_closed_eyelids(frame, shut, eye_gaps(pts), skin)
+    assert alpha[0] == pytest.approx(1.0) and alpha[1] == 0
+    right = (slice(int(pts[36:42, 1].min()) - 1, int(pts[36:42, 1].max()) + 2),
+             slice(int(pts[36, 0]) + 2, int(pts[39, 0]) - 1))
+    left = (slice(int(pts[42:48, 1].min()), int(pts[42:48, 1].max()) + 1), slice(int(pts[42, 0]), int(pts[45, 0])))
+    # the dark toy eye (grey 40) becomes lid skin, apart from the lash line
+    assert np.median(frame[right]) > np.median(img[right].astype(np.float32)) + 15
+    np.testing.assert_array_equal(frame[left], img[left].astype(np.float32))
+
+
+def test_eyelids_option_changes_only_blinking_frames():
+    img, pts = toy_face()
+    offsets = np.zeros((3, 68, 2))
+    offsets[1, [37, 38]] = pts[[41, 40]] - pts[[37, 38]]     # frame 1: both lids down
+    plain = [f for f, _ in expression_frames(img, pts, 3, offsets=offsets, head_amount=0.0)]
+    lids = [f for f, _ in expression_frames(img, pts, 3, offsets=offsets, head_amount=0.0, eyelids=True)]
+    np.testing.assert_array_equal(plain[0], lids[0])
+    np.testing.assert_array_equal(plain[2], lids[2])
+    assert np.abs(plain[1].astype(int) - lids[1].astype(int)).max() > 20
