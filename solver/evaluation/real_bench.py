@@ -206,18 +206,38 @@ class LabelCheck:
 _OPS = {"<=": np.less_equal, ">=": np.greater_equal}
 
 
+def _label_columns(base: str, names: list[str]) -> list[tuple[str, list[int]]]:
+    """``(ARKit name, columns)`` a label's base name is checked on, the same for every naming.
+
+    A base that ARKit has per side (``eyeBlink``) gives one check per side (an unsided source
+    shape serves both); a base ARKit has once (``cheekPuff``) gives one check over every matching
+    column (a rig that splits it L/R: the larger of the two per frame).
+    """
+    from ..names import ARKIT_NAMES, shape_key
+
+    key = shape_key(base)[0]
+    sides = sorted({shape_key(n)[1] for n in ARKIT_NAMES if shape_key(n)[0] == key})
+    cols = {side: [i for i, n in enumerate(names) if shape_key(n) == (key, side)] for side in ("", "L", "R")}
+    everything = cols[""] + cols["L"] + cols["R"]
+    if not everything:
+        return []
+    if sides == ["L", "R"]:
+        return [(f"{base}{word}", cols[side] or cols[""]) for side, word in (("L", "Left"), ("R", "Right"))]
+    return [(base, everything)]
+
+
 def check_labels(labels: dict, names: list[str], weights: np.ndarray) -> list[LabelCheck]:
     """Check solved or scored ``weights`` (T, len(names); NaN rows = no face) against hand labels.
 
     ``labels`` as in ``benchmarks/labels/*.json``: ``segments``, each with inclusive ``frames``
     ``[a, b]`` and ``checks`` ``{"shapes", "stat", "op", "value"}``. ``shapes`` lists ARKit base
-    names (each matching column is one check: ``eyeBlink`` → its left and right shapes), or is
-    ``"all"`` (the mean |w| over every shape, one check) or ``"lost"`` (``stat`` "fraction": the
-    share of frames without a face). ``stat`` "mean" or "max" over the segment's frames with a face;
-    a segment without any such frame fails its shape checks (the face was there and got lost).
+    names (one check per ARKit shape: ``eyeBlink`` → eyeBlinkLeft and eyeBlinkRight, whatever the
+    source's naming; see :func:`_label_columns`), or is ``"all"`` (the mean |w| over every shape, one
+    check) or ``"lost"`` (``stat`` "fraction": the share of frames without a face). ``stat`` "mean"
+    or "max" over the segment's frames with a face; a segment without any such frame fails its
+    shape checks (the face was there and got lost). The list of checks is the same for every
+    source, so sources can be compared check by check.
     """
-    from ..names import shape_key
-
     W = np.asarray(weights, np.float64)
     found = np.isfinite(W).all(1)
     out: list[LabelCheck] = []
@@ -238,18 +258,17 @@ def check_labels(labels: dict, names: list[str], weights: np.ndarray) -> list[La
                 continue
             ok_rows = rows[found[rows]]
             if chk["shapes"] == "all":
-                cols, label = [list(range(W.shape[1]))], ["all shapes mean |w|"]
+                targets = [("all shapes mean |w|", list(range(W.shape[1])))]
             else:
-                keys = {shape_key(s)[0] for s in chk["shapes"]}
-                match = [i for i, n in enumerate(names) if shape_key(n)[0] in keys]
-                if not match:
+                targets = [t for base in chk["shapes"] for t in _label_columns(base, names)]
+                if not targets:
                     raise FacecapError(f"label check {chk}: no shape named {', '.join(chk['shapes'])}")
-                cols, label = [[i] for i in match], [names[i] for i in match]
-            for c, what in zip(cols, label):
+            for what, c in targets:
                 if not len(ok_rows):
                     value = float("nan")
                 else:
-                    vals = np.abs(W[np.ix_(ok_rows, c)]).mean(1)
+                    block = np.abs(W[np.ix_(ok_rows, c)])
+                    vals = block.mean(1) if chk["shapes"] == "all" else block.max(1)
                     value = float(vals.mean() if chk["stat"] == "mean" else vals.max())
                 passed = bool(np.isfinite(value) and op(value, target))
                 out.append(LabelCheck(seg["label"], f"{what} {chk['stat']} {chk['op']} {target:g}", value, passed))

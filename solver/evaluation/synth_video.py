@@ -198,13 +198,19 @@ def procedural_expression_offsets(landmarks68: np.ndarray, n_frames: int, seed: 
     return d * (local[..., :1] * ex + local[..., 1:] * ey)
 
 
-def rig_expression_offsets(rig, weights: np.ndarray, landmarks68: np.ndarray) -> np.ndarray:
+def rig_expression_offsets(rig, weights: np.ndarray, landmarks68: np.ndarray,
+                           rotation: np.ndarray | None = None) -> np.ndarray:
     """Expression offsets ``(T, 68, 2)`` in pixels from a rig's landmark deltas driven by ``weights``.
 
     The rig's 68 landmark vertices are projected frontally (x right, y down = −rig y) and carried onto
     the photo by the similarity that best maps the projected neutral onto ``landmarks68``.
+    ``rotation`` (3, 3), for a face seen turned: the rig (y up, z out of the face) is first rotated
+    by it, so the offsets are foreshortened as the face's own are.
     """
     neutral, deltas = rig.landmark_basis()
+    if rotation is not None:
+        R = np.asarray(rotation, np.float64)
+        neutral, deltas = neutral @ R.T, deltas @ R.T
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 2 or w.shape[1] != deltas.shape[0]:
         raise FacecapError(f"rig weights must be (T, {deltas.shape[0]}), got {w.shape}")

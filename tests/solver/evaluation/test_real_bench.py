@@ -124,12 +124,30 @@ def test_check_labels_counts_each_side_and_lost_frames():
     W[15:] = np.nan                                            # no face at the end
     res = check_labels(LABELS, NAMES, W)
     assert [r.passed for r in res] == [True, True, True, False, True]
-    assert [r.what.split()[0] for r in res[2:4]] == ["eyeBlink_L", "eyeBlink_R"]
+    assert [r.what.split()[0] for r in res[2:4]] == ["eyeBlinkLeft", "eyeBlinkRight"]
     assert res[-1].value == 1.0
     W[:, 2] = 0.9                                              # jaw open on the neutral frames
     W[15:] = 0.0                                               # a face found where there is none
     res = check_labels(LABELS, NAMES, W)
     assert [r.passed for r in res] == [False, False, True, False, False]
+
+
+def test_check_labels_are_the_same_checks_for_any_naming():
+    labels = {"segments": [{"frames": [0, 4], "label": "never", "checks": [
+        {"shapes": ["cheekPuff"], "stat": "max", "op": "<=", "value": 0.2},
+        {"shapes": ["eyeBlink"], "stat": "max", "op": "<=", "value": 0.2}]}]}
+    ict = ["cheekPuff_L", "cheekPuff_R", "eyeBlink_L", "eyeBlink_R"]
+    arkit = ["cheekPuff", "eyeBlinkLeft", "eyeBlinkRight"]
+    W = np.zeros((5, 4))
+    W[2, 1] = 0.5                                              # the right half of a split puff fires
+    a = check_labels(labels, ict, W)
+    b = check_labels(labels, arkit, np.zeros((5, 3)))
+    assert [r.what for r in a] == [r.what for r in b] == [
+        "cheekPuff max <= 0.2", "eyeBlinkLeft max <= 0.2", "eyeBlinkRight max <= 0.2"]
+    assert [r.passed for r in a] == [False, True, True] and a[0].value == 0.5
+    labels["segments"][0]["checks"].pop(0)
+    one_blink = check_labels(labels, ["eyeBlink"], np.zeros((5, 1)))   # unsided: serves both sides
+    assert [r.what.split()[0] for r in one_blink] == ["eyeBlinkLeft", "eyeBlinkRight"]
 
 
 def test_check_labels_lost_face_fails_shape_checks():

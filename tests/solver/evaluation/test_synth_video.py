@@ -213,3 +213,22 @@ def test_eyelids_option_changes_only_blinking_frames():
     np.testing.assert_array_equal(plain[0], lids[0])
     np.testing.assert_array_equal(plain[2], lids[2])
     assert np.abs(plain[1].astype(int) - lids[1].astype(int)).max() > 20
+
+
+def test_rig_offsets_of_a_turned_face_are_foreshortened():
+    from solver.rig import Rig
+
+    rng = np.random.default_rng(3)
+    neutral = np.c_[rng.uniform(-5, 5, (68, 2)), rng.uniform(-1, 1, 68)]
+    deltas = np.zeros((1, 68, 3))
+    deltas[0, :, 0] = 1.0                                     # every landmark 1 unit sideways
+    rig = Rig(neutral, deltas, ["mouthLeft"], landmark_vertices=np.arange(68))
+    landmarks = neutral[:, :2] * [10.0, -10.0] + 100           # the frontal projection, 10 px per unit
+    front = rig_expression_offsets(rig, np.ones((1, 1)), landmarks)
+    np.testing.assert_allclose(front[0], np.tile([10.0, 0.0], (68, 1)), atol=1e-5)
+    yaw = np.deg2rad(30.0)
+    R = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+    seen_turned = (neutral @ R.T)[:, :2] * [10.0, -10.0] + 100
+    turned = rig_expression_offsets(rig, np.ones((1, 1)), seen_turned, rotation=R)
+    # a sideways move of a face turned by 30° is foreshortened to cos 30° of its frontal length
+    np.testing.assert_allclose(turned[0], np.tile([10.0 * np.cos(yaw), 0.0], (68, 1)), atol=1e-5)
