@@ -16,7 +16,8 @@
    true neutral: 300 frames at 30 fps (:func:`solver.evaluation.real_bench.livelink_clip`), mapped by
    name onto ICT-FaceKit.
 3. **Warped to video** through ICT's landmark offsets (:func:`~solver.evaluation.synth_video.
-   rig_expression_offsets`, piecewise-affine, as the demo does), lids drawn over shutting eyes
+   rig_expression_offsets`, piecewise-affine, as the demo does; turned by the face's yaw,
+   :func:`head_turn`), lids drawn over shutting eyes
    (``eyelids=True``: the warp alone leaves a dark slit that detectors read as half open), with a
    small known in-plane head motion (``head_amount=0.5``: about ±2.5° roll, ±2 % scale).
 4. **Solved exactly as a user solves**: ``python -m solver solve --video … --rig ICT
@@ -129,15 +130,27 @@ def rig_args(data: Path) -> list[str]:
     return ["--rig", str(rig_dir), "--landmark-vertices", str(rig_dir / "vertex_indices.json")]
 
 
+def head_turn(face: str, rig, points: np.ndarray) -> np.ndarray:
+    """The rotation the rig's offsets are turned by for this face: the known turn of a rendered
+    face, else the yaw of :func:`~solver.evaluation.synth_video.photo_head_rotation` (``breakingbad``
+    is a 3/4 view). Only the yaw: with a guessed focal length and the generic rig's landmarks the
+    PnP's pitch is unreliable (the frontal photos come out pitched 18–30°); roll is in the
+    image plane, which the similarity onto the photo's landmarks already covers."""
+    from solver.evaluation.render_scan import rotation_ypr
+    from solver.evaluation.synth_video import photo_head_rotation
+
+    if face in TURNS:
+        return rotation_ypr(*TURNS[face])
+    R = photo_head_rotation(rig, points, SIZE)
+    return rotation_ypr(float(np.arctan2(R[0, 2], R[2, 2])))
+
+
 def make_clip(face: str, image, points, rig, weights, folder: Path) -> tuple[Path, Path]:
     from solver.evaluation.synth_video import make_expression_video, rig_expression_offsets
 
     video = folder / f"{face}.mp4"
     true_csv = folder / f"{face}_true_landmarks.csv"
-    from solver.evaluation.render_scan import rotation_ypr
-
-    turn = TURNS.get(face)
-    offsets = rig_expression_offsets(rig, weights, points, None if turn is None else rotation_ypr(*turn))
+    offsets = rig_expression_offsets(rig, weights, points, head_turn(face, rig, points))
     make_expression_video(image, points, video, len(weights), seed=0, fps=FPS, offsets=offsets,
                           head_amount=0.5, eyelids=True, landmarks_csv=true_csv)
     return video, true_csv
@@ -211,6 +224,38 @@ def mean_scores(scores: list) -> object:
     return out
 
 
+def write_sheet(path: Path, videos: list[Path], truth: np.ndarray, names: list[str]) -> None:
+    """A contact sheet: one row per face, at a true-neutral frame and the truth's blink, smile,
+    jaw and brow peaks (the frame number and true weight written on each)."""
+    from solver.evaluation.real_bench import group_columns
+    from solver.fileio import atomic_path
+
+    cols = group_columns(names)
+    picks = [("neutral", int(np.flatnonzero(np.abs(truth).max(1) <= 1e-6)[5]), None)]
+    for g in GROUP_ORDER:
+        curve = truth[:, cols[g]].max(1)
+        picks.append((g, int(curve.argmax()), float(curve.max())))
+    rows = []
+    for video in videos:
+        cap = cv2.VideoCapture(str(video))
+        frames = []
+        for i in range(len(truth)):
+            ok, img = cap.read()
+            if not ok:
+                break
+            frames.append(img)
+        cap.release()
+        tiles = []
+        for what, f, w in picks:
+            tile = cv2.resize(frames[f][40:440, 120:520], (200, 200), interpolation=cv2.INTER_AREA)
+            text = f"{video.stem} {what} #{f}" + ("" if w is None else f" {w:.2f}")
+            cv2.putText(tile, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(tile)
+        rows.append(np.hstack(tiles))
+    with atomic_path(path, suffix=".png") as tmp:
+        cv2.imwrite(str(tmp), np.vstack(rows))
+
+
 # ----------------------------------------------------------------------------- main
 
 def run(args) -> int:
@@ -223,6 +268,9 @@ def run(args) -> int:
     if not data.joinpath(*RIG).is_dir():
         raise SystemExit(f"shared data missing: {data.joinpath(*RIG)}")
     faces = [f for f in args.faces.split(",") if f]
+    for f in faces:
+        if f not in FACES:
+            raise SystemExit(f"unknown face {f!r}; choose from {', '.join(FACES)}")
     detectors = [d for d in args.detectors.split(",") if d]
     for d in detectors:
         if d not in DETECTORS:
@@ -236,6 +284,7 @@ def run(args) -> int:
         folder = Path(args.keep) if args.keep else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         prior = folder / "prior.npz"
+        videos: list[Path] = []
         cli("train-prior", *rig_args(data), "--captures", *[data.joinpath(*p) for p in PRIOR_TAKES],
             "--out", prior)
         for face in faces:
@@ -243,6 +292,7 @@ def run(args) -> int:
             image, points = load_face(face, data)
             video, true_csv = make_clip(face, image, points, rig, truth, folder)
             log(f"{face}: {len(truth)} frames → {video.name} ({time.perf_counter() - t0:.1f} s)")
+            videos.append(video)
             for det in detectors:
                 t0 = time.perf_counter()
                 solved = solve(det, video, true_csv, data, prior, folder, rig.names)
@@ -258,6 +308,9 @@ def run(args) -> int:
                     scores.pop("mediapipe scores", None)
                 else:
                     log(f"{face}: MediaPipe blendshape scores ({time.perf_counter() - t0:.1f} s)")
+        if args.sheet:
+            write_sheet(Path(args.sheet), videos, truth, rig.names)
+            log(f"wrote {args.sheet}")
     n_neutral = int((np.abs(truth).max(1) <= 1e-6).sum())
     print(f"{len(faces)} faces × {len(truth)} frames at {FPS:g} fps ({n_neutral} true-neutral), truth from "
           f"{TRUTH_TAKE[-1]} rows {', '.join(f'{a}–{b}' for a, b in WINDOWS)}; ICT-FaceKit; prior trained on "
@@ -291,6 +344,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="skip the checks against the hand labels of the shared real videos")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown (for the README)")
     ap.add_argument("--keep", help="keep the clips, the prior and the solves in this folder")
+    ap.add_argument("--sheet", help="also write a PNG contact sheet of the clips (neutral, blink, smile, jaw, brow frames)")
     return run(ap.parse_args(argv))
 
 

@@ -221,6 +221,32 @@ def rig_expression_offsets(rig, weights: np.ndarray, landmarks68: np.ndarray,
     return s * local @ R.T
 
 
+def photo_head_rotation(rig, landmarks68: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """The head's rotation (3, 3) in a photo, in the rig's frame (y up, z out of the face), for
+    :func:`rig_expression_offsets`: ``cv2.solvePnP`` of the rig's neutral landmark vertices (the
+    jaw line left out: on a photo it follows the silhouette) onto ``landmarks68``, with the camera
+    :meth:`Camera.guess <solver.geometry.camera.Camera.guess>` makes for ``image_size`` (w, h).
+    A frontal face gives about the identity; a face turned 3/4 its turn, so the rig's offsets are
+    foreshortened as that face's own would be."""
+    from ..geometry.camera import Camera
+
+    neutral, _ = rig.landmark_basis()
+    cam = Camera.guess(*image_size)
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]], np.float64)
+    obj = neutral[17:] - neutral[17:].mean(0)
+    img = np.asarray(landmarks68, np.float64)[17:]
+    # start from a frontal face (the model turned 180° about x into OpenCV's camera) at the
+    # distance its size suggests
+    span = np.ptp(obj[:, 0]) / max(np.ptp(img[:, 0]), 1e-6)
+    rvec, tvec = np.array([np.pi, 0.0, 0.0]), np.array([0.0, 0.0, cam.fx * span])
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, rvec.reshape(3, 1), tvec.reshape(3, 1), True,
+                                  cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        raise FacecapError("the head pose of the photo could not be estimated from its landmarks")
+    R_cv = cv2.Rodrigues(rvec)[0]
+    return np.diag([1.0, -1.0, -1.0]) @ R_cv   # back to image x right, y up, z towards the viewer
+
+
 def livelink_rig_offsets(rig, take, landmarks68: np.ndarray, n_frames: int,
                          step: int | None = None) -> np.ndarray:
     """Expression offsets ``(n_frames, 68, 2)`` from a Live Link Face take driving a rig.

@@ -232,3 +232,19 @@ def test_rig_offsets_of_a_turned_face_are_foreshortened():
     turned = rig_expression_offsets(rig, np.ones((1, 1)), seen_turned, rotation=R)
     # a sideways move of a face turned by 30° is foreshortened to cos 30° of its frontal length
     np.testing.assert_allclose(turned[0], np.tile([10.0 * np.cos(yaw), 0.0], (68, 1)), atol=1e-5)
+
+
+def test_photo_head_rotation_recovers_a_turn():
+    from solver.evaluation.render_scan import rotation_ypr
+    from solver.evaluation.synth_video import photo_head_rotation
+    from solver.geometry.camera import Camera
+    from solver.rig import Rig
+
+    rng = np.random.default_rng(5)
+    neutral = np.c_[rng.uniform(-6, 6, (68, 2)), rng.uniform(0, 4, 68)]
+    rig = Rig(neutral, np.zeros((1, 68, 3)), ["jawOpen"], landmark_vertices=np.arange(68))
+    cam = Camera.guess(640, 480)
+    R = rotation_ypr(np.deg2rad(25.0), np.deg2rad(-8.0), np.deg2rad(4.0))
+    p = (neutral - neutral[17:].mean(0)) @ R.T + [0, 0, -60.0]     # y up, z towards the viewer
+    image = np.c_[cam.fx * p[:, 0] / -p[:, 2] + cam.cx, -cam.fy * p[:, 1] / -p[:, 2] + cam.cy]
+    np.testing.assert_allclose(photo_head_rotation(rig, image, (640, 480)), R, atol=1e-4)
