@@ -100,7 +100,7 @@ def _table(title: str, results: dict, markdown: bool) -> str:
     body.append(["", "passed"] + [f"{sum(c.passed for c in results[n])} of {len(results[n])}" for n in names])
     if markdown:
         out = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        out += ["| " + " | ".join(c) + " |" for c in body]
+        out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in body]
         return "\n".join(out) + "\n"
     widths = [max(len(r[i]) for r in [head] + body) for i in range(len(head))]
     fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths))  # noqa: E731
