@@ -61,6 +61,7 @@ from solver.options import add_arguments, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
 from solver.progress import run_steps  # noqa: E402
 from solver.session import CaptureSession  # noqa: E402
+from solver.prior.default import prior_label  # noqa: E402
 from solver.take import TakeSource, build_prior, detect_steps, open_video_checked, resolve_camera  # noqa: E402
 from solver.validate import check_track_for_video  # noqa: E402
 
@@ -85,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rig-scale", type=float, default=0.01,
                     help="object scale for --import-rig (0.01: centimetre OBJs; default)")
     ap.add_argument("--prior", nargs="+", default=[], metavar="NPZ",
-                    help="trained prior: one for all rigs or one per rig")
+                    help="trained prior: one for all rigs or one per rig (default: facecap's bundled "
+                         "prior from the Live Link Face ROM takes, mapped onto each rig's shape names)")
+    ap.add_argument("--no-prior", action="store_true", help="solve without a prior (a plain bounded fit)")
     ap.add_argument("--camera", metavar="JSON", help="camera intrinsics (default: guessed per video)")
     ap.add_argument("--aam", metavar="NPZ", help="AAM to refine detected landmarks")
     ap.add_argument("--landmarks", nargs="+", default=[], metavar="FILE",
@@ -313,8 +316,13 @@ def run(args) -> int:
         rigs.append((obj, rig, keys))
     if args.prior and len(args.prior) not in (1, len(objs)):
         raise BatchError(f"--prior needs one file or one per rig ({len(objs)})")
-    priors = [build_prior(rig, args.prior[min(k, len(args.prior) - 1)] if args.prior else None, settings)
-              for k, (_o, rig, _k) in enumerate(rigs)]
+    if args.prior and args.no_prior:
+        raise BatchError("--prior and --no-prior exclude each other")
+    prior_paths = [args.prior[min(k, len(args.prior) - 1)] if args.prior else None for k in range(len(rigs))]
+    priors = [build_prior(rig, path, settings, default=not args.no_prior)
+              for path, (_o, rig, _k) in zip(prior_paths, rigs)]
+    for path, (obj, _r, _k) in zip(prior_paths, rigs):
+        log(f"{obj.name}: {prior_label(path, settings.prior_method, not args.no_prior)}")
     targets = _apply_targets(args, objs)
     for i, video in enumerate(args.video):
         reader = open_video_checked(video)

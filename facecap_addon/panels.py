@@ -9,7 +9,7 @@ from solver.options import OPTIONS
 from . import overlay, rig_io
 from .operators import landmark_description
 from .operators.common import (PACKED_PRIOR_TEXT, why_no_clip, why_no_landmark_vertices, why_no_tracks)
-from .operators.solve import no_prior_warning
+from .operators.solve import no_prior_warning, prior_line
 
 
 def status_line(layout, done: bool, text: str) -> None:
@@ -188,7 +188,9 @@ def draw_camera(layout, context):
 def draw_prior(layout, context):
     s = context.scene.facecap
     warning = no_prior_warning(s, has_prior_file(s))
-    status_line(layout, not warning, warning or f"Step 5 done: prior {s.prior_summary or s.prior_path}")
+    done = (f"Step 5 done: prior {s.prior_summary or s.prior_path}" if has_prior_file(s)
+            else prior_line(s, "") + " (train or choose one for this performer)")
+    status_line(layout, not warning, warning or done)
     layout.prop(s, "use_prior")
     layout.prop(s, "prior_path")
     if s.prior_summary:

@@ -214,8 +214,9 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     prior_clusters: IntProperty(name="Clusters", default=0, description="Mean-shift clusters in the prior")
     prior_frames: IntProperty(name="Frames", default=0, description="Capture frames the prior was trained on")
     use_prior: BoolProperty(name="Use Prior", default=True,
-                            description="Regularise the solve with the 3D prior (off: a plain bounded fit, "
-                                        "noisier and wrong in depth)")
+                            description="Regularise the solve with the 3D prior: the chosen file, or without one "
+                                        "facecap's bundled default (Live Link Face ROM takes). Off: a plain "
+                                        "bounded fit, noisier and wrong in depth")
     # --- solve / bake (the capture options are added below, from solver.options)
     replace_action: BoolProperty(
         name="Replace Existing Action", default=False,

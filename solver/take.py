@@ -139,10 +139,12 @@ def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:
     return check_camera_for_image(camera, image_size, source)
 
 
-def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None):
-    """The prior term of the fit: from a trained prior file with the settings' method and λ, a
-    ridge term without a file when the method is "ridge", else None (no prior)."""
-    from .prior.terms import DEFAULTS, load_prior
+def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None, default: bool = True):
+    """The prior term of the fit: from a trained prior file with the settings' method and λ; without
+    a file, a ridge term when the method is "ridge", else facecap's bundled default prior
+    (:mod:`solver.prior.default`, mapped onto the rig's shape names) unless ``default`` is False
+    (then None: no prior). :func:`solver.prior.default.prior_label` names the choice in one line."""
+    from .prior.terms import DEFAULTS, load_prior, make_prior
 
     settings = settings or CaptureSettings()
     if path:
@@ -154,4 +156,9 @@ def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None):
 
         lam = settings.prior_lambda
         return RidgePrior(DEFAULTS["ridge"] if lam is None else lam)
+    if default:
+        from .prior.default import default_kde_for
+
+        return make_prior(default_kde_for(list(rig.names), list(rig.regions)), settings.prior_method,
+                          settings.prior_lambda)
     return None

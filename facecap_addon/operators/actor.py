@@ -26,7 +26,7 @@ from ..settings import capture_settings
 from .common import (StepJob, StepOperator, abspath, clip, make_active, poll_all, rig_object, settings,
                      why_busy, why_no_landmark_vertices)
 from .prior import prior_file
-from .solve import no_prior_warning
+from .solve import no_prior_warning, prior_line
 
 UNITS = [("AUTO", "Auto", "Found from the size of the scan's landmarks"),
          ("mm", "Millimetres", "The scan is in millimetres"),
@@ -117,6 +117,8 @@ def _clip_work(context, rig, neutral_frames: str, op=None):
     warning = no_prior_warning(s, bool(path)) if prior is None else ""
     if warning and op is not None:      # without a prior, face shape and held expressions trade freely
         op.report({"WARNING"}, warning.replace("solving", "fitting the actor"))
+    elif op is not None:
+        op.report({"INFO"}, prior_line(s, path))
     return lambda progress: fit_actor_from_landmarks(rig, pts, camera, prior, neutral, capture,
                                                      times=times, progress=progress)
 

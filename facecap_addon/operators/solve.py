@@ -34,13 +34,18 @@ def take_for_clip(movie, props, reader) -> TakeSource:
 
 
 def no_prior_warning(s, has_prior_file: bool) -> str:
-    """Why the solve has no prior (empty when it has one), for the report and the Solve panel."""
+    """Why the solve has no prior (empty when it has one), for the report and the Solve panel.
+    Without a chosen file the bundled default prior is used (see :func:`prior_line`)."""
     if not s.use_prior:
         return "solving without a prior (Use Prior is off): expect noisier weights, wrong in depth"
-    if not has_prior_file and s.prior_method != "ridge":
-        return ("solving without a prior: none is chosen (FaceCap ▸ Prior ▸ Train Prior, or choose a "
-                "prior file): expect noisier weights, wrong in depth")
     return ""
+
+
+def prior_line(s, path: str) -> str:
+    """The one line naming the prior a solve or actor fit uses ("prior: facecap default (…)")."""
+    from solver.prior.default import prior_label
+
+    return prior_label(path or None, s.prior_method, bool(s.use_prior))
 
 
 def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str | None = None) -> StepJob:
@@ -56,8 +61,8 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     path = prior_file(s) if s.use_prior else ""
     prior = build_prior(rig, path, settings) if s.use_prior else None
     warning = no_prior_warning(s, bool(path)) if prior is None else ""
-    if warning and op is not None:
-        op.report({"WARNING"}, warning)
+    if op is not None:
+        op.report({"WARNING"}, warning) if warning else op.report({"INFO"}, prior_line(s, path))
     take = take_for_clip(movie, s, reader)
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)

@@ -39,8 +39,8 @@ def register(subparsers) -> None:
     p.add_argument("--scan-units", help="with --scan: its units (mm, cm, m, in; default: found from the landmarks)")
     p.add_argument("--camera", help="with --landmarks: camera JSON (default: guessed from the image size)")
     prior = p.add_mutually_exclusive_group()
-    prior.add_argument("--prior", help="with --landmarks: trained prior .npz for the weights (recommended; "
-                                       "default: a plain ridge term)")
+    prior.add_argument("--prior", help="with --landmarks: trained prior .npz for the weights (default: facecap's "
+                                       "bundled prior, mapped onto the rig's shape names)")
     prior.add_argument("--no-prior", action="store_true", help="with --landmarks: no weight prior (held "
                                                                "expressions and face shape then trade freely)")
     p.add_argument("--neutral-frames", help="with --landmarks: frames known to be neutral, e.g. '0,12,40' (optional)")
@@ -82,15 +82,12 @@ def _from_landmarks(args, rig):
     track = read_landmarks(args.landmarks)
     camera = resolve_camera(args.camera, track.image_size)
     settings = CaptureSettings(jaw_mode=args.jaw_mode)
-    if args.prior:
-        prior = build_prior(rig, args.prior, settings)
-    elif args.no_prior:
-        prior = None
-    else:   # the stable call has no prior flag: a ridge term keeps held expressions in check
-        prior = build_prior(rig, None, CaptureSettings(jaw_mode=args.jaw_mode, prior_method="ridge"))
-        print("fit-actor: no --prior given: the weights are regularised by a plain ridge term; a trained "
-              "prior (--prior PRIOR.npz, 'python -m solver train-prior') tells face shape from held "
-              "expressions better", file=sys.stderr)
+    from ..prior.default import prior_label
+
+    # without --prior: the bundled default prior (mapped onto the rig's names), which tells face shape
+    # from held expressions; a plain ridge let them trade (worse than no calibration, issue 16)
+    prior = None if args.no_prior else build_prior(rig, args.prior, settings)
+    print(f"fit-actor: {prior_label(args.prior, enabled=not args.no_prior)}", file=sys.stdout)
     neutral = parse_frame_list(args.neutral_frames, "--neutral-frames") if args.neutral_frames else None
     return fit_actor_from_landmarks(rig, track, camera, prior, neutral, settings)
 

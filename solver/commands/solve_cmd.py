@@ -1,7 +1,7 @@
 """``python -m solver solve``: solve blendshape weights and head pose from 2D landmarks, online.
 
     python -m solver solve --rig RIG --landmark-vertices LMV --landmarks L.csv --camera cam.json \\
-        [--prior prior.npz | --no-prior] [--prior-method NAME] [--lambda X] --out weights.csv
+        [--prior prior.npz | --no-prior (default: the bundled prior)] [--prior-method NAME] [--lambda X] --out weights.csv
     python -m solver solve --rig RIG --landmark-vertices LMV --video V.mp4 [--detector dlib|mediapipe] \\
         [--aam aam.npz] [--camera cam.json] … [--format rig|llf] --out weights.csv
 
@@ -39,7 +39,8 @@ def register(subparsers) -> None:
     p.add_argument("--aam", help="with --video: AAM .npz that refines each frame's landmarks")
     p.add_argument("--camera", help="camera JSON {fx, fy, cx, cy, width, height[, dist]} (default: guess)")
     prior = p.add_mutually_exclusive_group()
-    prior.add_argument("--prior", help="trained prior .npz (python -m solver train-prior)")
+    prior.add_argument("--prior", help="trained prior .npz (python -m solver train-prior; default: facecap's "
+                       "bundled prior from the Live Link Face ROM takes, mapped onto the rig's shape names)")
     prior.add_argument("--no-prior", action="store_true", help="plain bounded fit, no prior")
     p.add_argument("--out", required=True, help="output weights CSV")
     p.add_argument("--format", choices=("rig", "llf"), default="rig",
@@ -68,23 +69,20 @@ def _load_rig(args):
 
 
 def _load_prior(args, rig, settings):
-    """The prior term for the fit, or None; the command line asks for an explicit choice."""
+    """The prior term for the fit (None with --no-prior) and the one line that names it: without
+    --prior, facecap's bundled default prior (solver.prior.default), mapped onto the rig's shapes."""
+    from ..prior.default import prior_label
     from ..take import build_prior
 
     given = given_options(args)
-    if args.prior:
-        return build_prior(rig, args.prior, settings)
-    if settings.prior_method == "ridge":
-        return build_prior(rig, None, settings)
-    if "prior_method" in given:
-        raise FacecapError(f"--prior-method {settings.prior_method} needs a trained --prior PRIOR.npz "
-                           "(only 'ridge' works without)")
-    if not args.no_prior:
-        raise FacecapError("choose a prior: --prior PRIOR.npz (train one with 'python -m solver train-prior'), "
-                           "--prior-method ridge (needs no training), or --no-prior")
-    if "prior_lambda" in given:
-        raise FacecapError("--lambda sets the prior's weight; it has no effect with --no-prior")
-    return None
+    if args.no_prior:
+        if "prior_method" in given:
+            raise FacecapError(f"--prior-method {settings.prior_method} chooses a prior term; it has no "
+                               "effect with --no-prior")
+        if "prior_lambda" in given:
+            raise FacecapError("--lambda sets the prior's weight; it has no effect with --no-prior")
+        return None, prior_label(enabled=False)
+    return build_prior(rig, args.prior, settings), prior_label(args.prior, settings.prior_method)
 
 
 def _take(args, settings):
@@ -110,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
                                "add one, or fit an actor with 'python -m solver fit-actor'")
         check_output_path(args.actor_out, inputs + [args.out], "--actor-out", (".npz",))
     rig = _load_rig(args)
-    prior = _load_prior(args, rig, settings)
+    prior, label = _load_prior(args, rig, settings)
+    if not args.quiet:
+        print(label, file=sys.stdout)
     take = _take(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)

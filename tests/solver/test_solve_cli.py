@@ -109,9 +109,8 @@ def test_trained_prior_is_used(setup, capsys):
     ("wrong columns", "wrong columns"),
     ("nan time", "no valid time"),
     ("partial nan", "coordinates empty"),
-    ("no prior choice", "choose a prior"),
+    ("method without prior", "no effect with --no-prior"),
     ("lambda without prior", "no effect with --no-prior"),
-    ("method without file", "needs a trained --prior"),
     ("nan camera", "positive"),
     ("no size", "image size is unknown"),
 ])
@@ -146,12 +145,10 @@ def test_bad_input_is_one_line_error(setup, capsys, case, match):
         cells[7] = ""
         lines[3] = ",".join(cells)
         (d / "lm.csv").write_text("\n".join(lines) + "\n")
-    elif case == "no prior choice":
-        extra = []
+    elif case == "method without prior":
+        extra = ["--no-prior", "--prior-method", "paper"]
     elif case == "lambda without prior":
         extra = ["--no-prior", "--lambda", "3"]
-    elif case == "method without file":
-        extra = ["--prior-method", "paper"]
     elif case == "nan camera":
         (d / "cam.json").write_text('{"fx": NaN, "fy": 800, "cx": 1, "cy": 1, "width": 640, "height": 480}')
     elif case == "no size":
@@ -244,3 +241,15 @@ def test_solve_writes_the_quality_report_beside_the_weights(setup, capsys):
     assert "w.quality.csv" in capsys.readouterr().out
     assert main(solve_args(d, "--no-prior", "--no-quality", out="v.csv")) == 0
     assert not (d / "v.quality.csv").exists()
+
+
+def test_solve_without_prior_flag_uses_bundled_default_and_says_so(setup, capsys):
+    d, W = setup
+    assert main(solve_args(d, "--jaw-mode", "fixed")) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "prior: facecap default (Live Link Face ROM takes, MIT)"
+    take = read_livelink_csv(d / "w.csv")
+    ok = np.arange(12) != 5
+    assert np.all((take.weights[ok] >= 0) & (take.weights[ok] <= 1))
+    assert main(solve_args(d, "--no-prior", "--jaw-mode", "fixed", out="n.csv")) == 0
+    assert "prior: none (--no-prior)" in capsys.readouterr().out

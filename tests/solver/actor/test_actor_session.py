@@ -110,12 +110,12 @@ def test_fit_actor_from_landmarks_writes_a_rig_that_solve_reads(files, case, cap
 
 
 def test_fit_actor_as_other_tools_call_it_needs_no_prior_flag(files, capsys):
-    """The stable call (issue 7's CLI) has no prior flag: a ridge term is used, and said."""
+    """The stable call (issue 7's CLI) has no prior flag: the bundled default prior is used, and said."""
     d = files
     assert main(["fit-actor", "--rig", str(d / "rig.npz"), "--landmarks", str(d / "take.csv"),
                  "--camera", str(d / "cam.json"), "--neutral-frames", "0,12,40", "--jaw-mode", "fixed",
                  "--out", str(d / "stable.npz")]) == 0
-    assert "ridge" in capsys.readouterr().err
+    assert "fit-actor: prior: facecap default (Live Link Face ROM takes, MIT)" in capsys.readouterr().out
     assert Rig.load(d / "stable.npz").n_shapes == Rig.load(d / "rig.npz").n_shapes
 
 

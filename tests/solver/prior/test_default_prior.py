@@ -1,0 +1,64 @@
+"""The bundled default prior: present, small, reproducible from its tool, and mapped onto any rig."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solver.names import ARKIT_NAMES
+from solver.prior.default import (DEFAULT_PRIOR_FILE, SPLIT_STD, WEAK_STD, default_kde_for,
+                                  load_default_kde)
+from solver.prior.terms import make_prior
+from tests.conftest import shared_path
+
+ICT_LIKE = ["eyeBlink_L", "eyeBlink_R", "browInnerUp_L", "browInnerUp_R", "cheekPuff_L", "cheekPuff_R",
+            "jawOpen", "mouthSmile_L", "mouthSmile_R", "myCustomShape"]
+
+
+def test_bundled_prior_is_small_arkit_and_trained_on_the_three_takes():
+    assert DEFAULT_PRIOR_FILE.stat().st_size < 300_000
+    kde = load_default_kde()
+    assert kde.shape_names_ == list(ARKIT_NAMES)
+    assert kde.n_frames_ == 4030 + 3809 + 328
+
+
+def test_mapping_is_exact_for_a_renamed_permuted_rig():
+    kde = load_default_kde()
+    names = [n[0].upper() + n[1:] for n in ARKIT_NAMES][::-1]   # Live Link spelling, reversed order
+    mapped = default_kde_for(names)
+    W = np.random.default_rng(0).uniform(0, 0.6, (5, len(ARKIT_NAMES)))
+    np.testing.assert_allclose(mapped.log_density(W[:, ::-1]), kde.log_density(W), rtol=1e-6, atol=1e-4)
+    np.testing.assert_allclose(mapped.mean_, kde.mean_[::-1])
+
+
+def test_split_subset_and_unknown_shapes():
+    kde = load_default_kde()
+    mapped = default_kde_for(ICT_LIKE)
+    i = {n: k for k, n in enumerate(ICT_LIKE)}
+    j = {n: k for k, n in enumerate(ARKIT_NAMES)}
+    # split: both sides carry the channel's mean and variance (+ a small own spread)
+    for side in ("browInnerUp_L", "browInnerUp_R"):
+        assert mapped.mean_[i[side]] == pytest.approx(kde.mean_[j["browInnerUp"]])
+        assert mapped.cov_[i[side], i[side]] == pytest.approx(kde.cov_[j["browInnerUp"], j["browInnerUp"]]
+                                                              + SPLIT_STD ** 2)
+    # a subset: the marginal (same mean and covariance entries)
+    assert mapped.cov_[i["jawOpen"], i["mouthSmile_L"]] == pytest.approx(
+        kde.cov_[j["jawOpen"], j["mouthSmileLeft"]])
+    # a shape the prior lacks: mean 0 and a weak spread
+    assert mapped.mean_[i["myCustomShape"]] == 0.0
+    assert mapped.cov_[i["myCustomShape"], i["myCustomShape"]] == pytest.approx(WEAK_STD ** 2)
+    for method in ("facecap", "gaussian", "neglog", "paper"):
+        E, g, H = make_prior(mapped, method).value_grad_hess(np.full(len(ICT_LIKE), 0.2))
+        assert np.isfinite(E) and np.isfinite(g).all() and np.isfinite(H).all()
+
+
+def test_tool_regenerates_the_bundled_file(tmp_path):
+    data = shared_path("captures/livelinkface").parent.parent
+    from tools.make_default_prior import main
+
+    out = tmp_path / "p.npz"
+    assert main(["--data", str(data), "--out", str(out)]) == 0
+    a, b = np.load(out), np.load(DEFAULT_PRIOR_FILE)
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k])
