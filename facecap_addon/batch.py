@@ -37,6 +37,7 @@ place; Ctrl-C or SIGTERM leave no temporary file and the old output intact (exit
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import os
 import sys
@@ -349,7 +350,12 @@ def run(args) -> int:
             name = take_name if len(rigs) == 1 else f"{take_name}_{obj.name}"
             take = TakeSource.from_arrays(track.points, track.times, track.frames, size, float(reader.fps), name)
             t0 = time.perf_counter()
-            result = CaptureSession(rig, camera, priors[k], settings).run(
+            take_settings = settings
+            if getattr(track, "smoothed", None) and settings.smooth_landmarks:  # no double smoothing
+                take_settings = dataclasses.replace(settings, smooth_landmarks=False)
+                if k == 0:
+                    log(f"{take_name}: its landmark file is already smoothed ({track.smoothed}): not smoothed again")
+            result = CaptureSession(rig, camera, priors[k], take_settings).run(
                 take, _progress_logger(f"{take_name} → {obj.name}: solving"))
             for line in result.warnings:
                 warn(line)

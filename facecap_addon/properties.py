@@ -39,6 +39,13 @@ ENUM_ITEMS = {
                                     "(those frames are solved again with it)"),
         ("take", "Whole Take", "Learn the performer's face from the whole take first, then solve"),
     ],
+    "smoothing": [
+        ("fixed-interval", "Whole Take (Zero Lag)", "Smooth landmarks and head pose forward and back over "
+                                                    "the whole take: blinks and jaw drops are not delayed "
+                                                    "(default for Solve and Bake)"),
+        ("causal", "Live (Causal)", "Smooth forward only, frame by frame, as a live capture must: peaks "
+                                    "come up to 1–2 frames late"),
+    ],
 }
 
 

@@ -29,7 +29,7 @@ import re
 from dataclasses import dataclass
 
 from .errors import FacecapError
-from .settings import (ACTOR_CALIBRATIONS, DETECTORS, JAW_MODES, PRIOR_METHODS, CaptureSettings,
+from .settings import (ACTOR_CALIBRATIONS, DETECTORS, JAW_MODES, PRIOR_METHODS, SMOOTHINGS, CaptureSettings,
                        TrackerSettings)
 
 #: Panel groups, in the order the Solve panel draws them.
@@ -76,6 +76,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("jaw_mode", "solve", label="Jaw Line"),
     Option("smooth_landmarks", "solve", label="Smooth Landmarks (Kalman)"),
     Option("smooth_pose", "solve", label="Smooth Head Pose (Kalman)"),
+    Option("smoothing", "solve", label="Smoothing"),
     Option("actor_calibration", "solve", label="Actor Calibration"),
     Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s"),
     # --- landmarks
@@ -83,6 +84,7 @@ OPTIONS: tuple[Option, ...] = (
     # --- advanced: tracker internals
     Option("landmark_process_noise", minimum=0.0, unit="px²/s⁵"),
     Option("landmark_measurement_noise", minimum=1e-6, soft_maximum=20.0, unit="px"),
+    Option("smoother_process_noise", minimum=0.0, unit="px²/s⁵"),
     Option("adaptive_landmark_noise"),
     Option("noise_adapt_rate", minimum=0.0, soft_maximum=1.0),
     Option("noise_min_px", minimum=0.0, unit="px"),
@@ -112,10 +114,12 @@ OPTIONS: tuple[Option, ...] = (
 #: Settings fields no interface sets, and why.
 EXCLUDED: dict[str, str] = {
     "fps": "taken from the take (the video's frame rate, or the landmark file's time stamps)",
+    "temporal_term": "set by the capture session from 'smoothing' (off with fixed-interval smoothing)",
 }
 
 CHOICES: dict[str, tuple[str, ...]] = {"jaw_mode": JAW_MODES, "detector": DETECTORS,
-                                       "prior_method": PRIOR_METHODS, "actor_calibration": ACTOR_CALIBRATIONS}
+                                       "prior_method": PRIOR_METHODS, "actor_calibration": ACTOR_CALIBRATIONS,
+                                       "smoothing": SMOOTHINGS}
 
 
 def option(field: str) -> Option:

@@ -89,6 +89,15 @@ class CaptureSession:
         """
         settings = self.settings_for(take)
         screened = self._screened(take)
+        if settings.smoothing == "fixed-interval" and (settings.smooth_landmarks or settings.smooth_pose):
+            # a whole take: gather it, smooth the landmarks both ways (zero lag); the tracker then runs
+            # without its causal filters and the pose is smoothed both ways afterwards (_solve)
+            gathered = []
+            for i, row in enumerate(screened):
+                gathered.append(row)
+                if (i + 1) % chunk == 0:
+                    yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
+            screened = iter(smooth_take_landmarks(gathered, settings) if settings.smooth_landmarks else gathered)
         if settings.actor_calibration == "take":
             frames = []
             for i, row in enumerate(screened):
@@ -106,7 +115,7 @@ class CaptureSession:
         if settings.actor_calibration == "online":
             from .actor.calibration import OnlineActorCalibration
 
-            tracker = OnlineActorCalibration(self.rig, self.camera, self.prior, settings,
+            tracker = OnlineActorCalibration(self.rig, self.camera, self.prior, tracker_settings(settings),
                                              calibration_seconds=settings.actor_seconds)
         else:
             tracker = self._tracker(self.rig, settings)
@@ -125,7 +134,7 @@ class CaptureSession:
     def _tracker(self, rig: Rig, settings: CaptureSettings):
         from .tracking.tracker import FaceTracker
 
-        return FaceTracker(rig, self.camera, prior=self.prior, settings=settings)
+        return FaceTracker(rig, self.camera, prior=self.prior, settings=tracker_settings(settings))
 
     def _fit_actor(self, frames: list, settings: CaptureSettings, progress=None):
         """The actor rig from gathered frames, or the rig and a warning when it cannot be fitted."""
@@ -166,6 +175,10 @@ class CaptureSession:
             raise InputFileError(f"{label}: the take has no frames to solve (empty video or landmark file)")
         if online and not resolved and tracker.finish():
             results[:tracker.n_buffered_] = tracker.resolve_buffer()
+        if settings.smoothing == "fixed-interval" and settings.smooth_pose:
+            t0 = _time.perf_counter()
+            smooth_take_poses(results, [t for _, t, _, _ in inputs], settings)
+            seconds += _time.perf_counter() - t0
         rows = _Collector(self.rig.n_shapes)
         for (frame, t, pts, reject), r in zip(inputs, results):
             rows.add(frame, t, pts, r, reject)
@@ -180,3 +193,71 @@ class CaptureSession:
             cancel: Callable[[], bool] | None = None, chunk: int = 1) -> TakeResult:
         """Solve the whole take (see :meth:`steps`; ``cancel()`` true stops it: :class:`Cancelled`)."""
         return run_steps(self.steps(take, chunk), on_progress, cancel)
+
+
+# ------------------------------------------------------------------ whole-take smoothing
+def tracker_settings(settings: CaptureSettings) -> CaptureSettings:
+    """The settings the per-frame tracker runs with: with fixed-interval smoothing its causal
+    landmark and pose filters are off (the session smooths the whole take both ways instead) and so
+    is the prior's causal temporal term (it ties each frame to the one before: a lag)."""
+    if settings.smoothing != "fixed-interval":
+        return settings
+    return dataclasses.replace(settings, smooth_landmarks=False, smooth_pose=False, temporal_term=False)
+
+
+def _segments(observed: np.ndarray, max_gap: int) -> list[slice]:
+    """Runs of rows to smooth together: split where more than ``max_gap`` rows in a row are lost
+    (the tracker forgets the face there, and it may come back elsewhere)."""
+    idx = np.flatnonzero(observed)
+    if idx.size == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.r_[idx[0], idx[cuts + 1]]
+    ends = np.r_[idx[cuts], idx[-1]] + 1
+    return [slice(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def smooth_take_landmarks(rows: list, settings: CaptureSettings) -> list:
+    """The take's kept landmarks smoothed by the fixed-interval (RTS) landmark smoother; lost and
+    rejected frames stay lost. ``rows`` are ``(frame, time, points or None, reject)``."""
+    from .tracking.kalman import rts_smooth
+
+    if not rows:
+        return rows
+    ok = np.array([pts is not None and reject is None for _, _, pts, reject in rows])
+    Z = np.full((len(rows), 136), np.nan)
+    for k in np.flatnonzero(ok):
+        Z[k] = np.asarray(rows[k][2], np.float64).reshape(-1)
+    ok &= np.isfinite(Z).all(1)
+    times = np.array([t for _, t, _, _ in rows], np.float64)
+    out = list(rows)
+    for seg in _segments(ok, settings.max_lost_frames):
+        S = rts_smooth(Z[seg], times[seg], ok[seg], 2, settings.smoother_process_noise,
+                       settings.landmark_measurement_noise, 1.0 / settings.fps)
+        for k in np.flatnonzero(ok[seg]) + seg.start:
+            frame, t, _pts, reject = rows[k]
+            out[k] = (frame, t, S[k - seg.start].reshape(68, 2), reject)
+    return out
+
+
+def smooth_take_poses(results: list, times: list, settings: CaptureSettings) -> None:
+    """Smooth the solved head poses of a whole take in place (RTS over the pose filter's models)."""
+    from .geometry.rotations import quat_to_rvec
+    from .tracking.kalman import PoseKalman, rts_smooth_pose
+
+    if not results:
+        return
+    ok = np.array([not r.lost and np.isfinite(r.quaternion).all() and np.isfinite(r.tvec).all()
+                   for r in results])
+    Q = np.array([r.quaternion if o else np.full(4, np.nan) for r, o in zip(results, ok)], np.float64)
+    Tr = np.array([np.ravel(r.tvec) if o else np.full(3, np.nan) for r, o in zip(results, ok)], np.float64)
+    t = np.array([np.nan if x is None else x for x in times], np.float64)
+    t = None if not np.isfinite(t).all() else t
+    filt = PoseKalman(settings.translation_process_noise, settings.translation_measurement_noise,
+                      settings.rotation_process_noise, settings.rotation_measurement_noise, 1.0 / settings.fps)
+    for seg in _segments(ok, settings.max_lost_frames):
+        qs, ts = rts_smooth_pose(Q[seg], Tr[seg], None if t is None else t[seg], ok[seg], filt)
+        for k in np.flatnonzero(ok[seg]):
+            r = results[seg.start + k]
+            r.quaternion, r.tvec = qs[k], ts[k]
+            r.rvec = np.asarray(quat_to_rvec(qs[k]), np.float64)

@@ -22,6 +22,7 @@ JAW_MODES = ("fixed", "downweight", "contour")
 DETECTORS = ("mediapipe", "dlib")
 PRIOR_METHODS = ("facecap", "paper", "neglog", "gaussian", "ridge")
 ACTOR_CALIBRATIONS = ("off", "online", "take")
+SMOOTHINGS = ("fixed-interval", "causal")
 
 
 @dataclass
@@ -111,6 +112,10 @@ class TrackerSettings:
     recover_threshold_px : float, default 12.0
         A tracked frame whose mean reprojection error exceeds this (px) is solved again from a
         RANSAC PnP and the better solution kept (tracking slipped).
+    temporal_term : bool, default True
+        Let the prior's temporal term (if it has one) tie each frame to the previous frame's
+        weights. The capture session turns it off with fixed-interval smoothing, whose two-sided
+        smoothing of the landmarks replaces this causal (lagging) one.
     """
 
     fps: float = 30.0
@@ -144,6 +149,7 @@ class TrackerSettings:
     contour_passes: int = 1
     max_lost_frames: int = 10
     recover_threshold_px: float = 12.0
+    temporal_term: bool = True
 
     def __post_init__(self) -> None:
         if self.jaw_mode not in JAW_MODES:
@@ -178,6 +184,18 @@ class CaptureSettings(TrackerSettings):
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
+    smoothing : {"fixed-interval", "causal"}, default "fixed-interval"
+        How a whole take's landmarks and head pose are smoothed: "fixed-interval" runs the Kalman
+        filters forward and then back over the take (Rauch–Tung–Striebel), so a blink or a jaw drop
+        is not delayed; "causal" filters forward only, frame by frame, as a live capture must (a
+        peak then comes up to 1–2 frames late). Either way only when Smooth Landmarks / Smooth Head
+        Pose are on.
+    smoother_process_noise : float, default 3e8
+        Spectral density of the fixed-interval landmark smoother's acceleration noise (px²/s⁵). Higher
+        than the causal filter's: a two-sided smoother with the causal q would flatten a blink (the
+        eye aspect ratio's dip on single_face.mp4 from 0.11 to 0.24); 3e8 keeps the dip at the same
+        frame (0.137) with less frame-to-frame jitter than the causal filter (mean |2nd difference|
+        0.167 vs 0.174 px).
     """
 
     jaw_mode: str = "contour"
@@ -186,6 +204,8 @@ class CaptureSettings(TrackerSettings):
     prior_lambda: float | None = None
     actor_calibration: str = "off"
     actor_seconds: float = 5.0
+    smoothing: str = "fixed-interval"
+    smoother_process_noise: float = 3e8
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -194,6 +214,8 @@ class CaptureSettings(TrackerSettings):
                                f"got {self.actor_calibration!r}")
         if not self.actor_seconds > 0:
             raise FacecapError(f"actor seconds must be a positive number, got {self.actor_seconds}")
+        if self.smoothing not in SMOOTHINGS:
+            raise FacecapError(f"smoothing must be one of {SMOOTHINGS}, got {self.smoothing!r}")
         if self.detector not in DETECTORS:
             raise FacecapError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         if self.prior_method not in PRIOR_METHODS:

@@ -34,8 +34,12 @@ def register(subparsers) -> None:
                    help="landmark source (default mediapipe: Face Mesh reduced to 68 points, Apache-2.0; "
                         "dlib: HOG detector + 68-point predictor, iBUG 300-W model, non-commercial use only)")
     p.add_argument("--aam", help="performer-trained AAM (.npz from 'train-aam') refining every frame")
-    p.add_argument("--no-smooth", action="store_true",
-                   help="write raw landmarks (default: Kalman-smoothed, solver.tracking.kalman.LandmarkKalman)")
+    smooth = p.add_mutually_exclusive_group()
+    smooth.add_argument("--smooth", action="store_true",
+                        help="write causally Kalman-smoothed landmarks (marked '# smoothed=kalman'; a solve "
+                             "then does not smooth them again). Default: raw detections, which 'solve' "
+                             "smooths itself (zero-lag over a whole take)")
+    smooth.add_argument("--no-smooth", action="store_true", help="write raw landmarks (the default)")
     p.add_argument("--no-cnn", action="store_true",
                    help="dlib only: never fall back to the slow CNN face detector when HOG finds no face")
     p.add_argument("--fps", type=float, help="frame rate of an image folder (default 30)")
@@ -133,7 +137,7 @@ def run(args) -> int:
         source = DlibSource(cnn_fallback=not args.no_cnn)
     else:
         source = MediaPipeSource()
-    smoother = _make_smoother(not args.no_smooth, reader.fps)
+    smoother = _make_smoother(args.smooth, reader.fps)
     total = reader.frame_count if args.max_frames is None else min(reader.frame_count, args.max_frames)
     n_tiles = max(0, args.overlay_frames) if args.overlay else 0
     wanted = set(np.linspace(0, max(total - 1, 0), n_tiles).round().astype(int).tolist()) if n_tiles else set()
@@ -143,7 +147,8 @@ def run(args) -> int:
     n = lost = 0
     t0 = time.perf_counter()
     # Stream: one decoded frame at a time; CSV rows go straight to a temporary file (atomic at the end).
-    csv_writer = LandmarkCsvWriter(out, reader.width, reader.height) if ext == ".csv" else None
+    csv_writer = (LandmarkCsvWriter(out, reader.width, reader.height, "kalman" if smoother else None)
+                  if ext == ".csv" else None)
     try:
         if csv_writer:
             csv_writer.__enter__()
@@ -183,7 +188,7 @@ def run(args) -> int:
         write_landmarks(out, LandmarkTrack.from_frames(json_rows, reader.width, reader.height))
     if args.overlay and tiles:
         write_png(args.overlay, contact_sheet(tiles), compression=9)
-    mode = args.detector + (" + AAM" if aam is not None else "") + (", raw" if args.no_smooth else ", smoothed")
+    mode = args.detector + (" + AAM" if aam is not None else "") + (", smoothed" if smoother else ", raw")
     print(f"landmarks: {n} frames, {lost} lost, {n / dt:.1f} frames/s ({mode}) -> {out}")
     if lost == n:
         print(f"warning: no face found in any frame of {args.video}", file=sys.stderr)

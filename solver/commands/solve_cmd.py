@@ -86,12 +86,21 @@ def _load_prior(args, rig, settings):
 
 
 def _take(args, settings):
+    """The take, and the settings to solve it with: a landmark file that ``landmarks --smooth``
+    already smoothed is not smoothed again (one line says so)."""
+    import dataclasses
+
     from ..landmarks.io import read_landmarks
     from ..take import TakeSource
 
     if args.landmarks:
-        return TakeSource.from_track(read_landmarks(args.landmarks), args.landmarks)
-    return TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam)
+        track = read_landmarks(args.landmarks)
+        if track.smoothed and settings.smooth_landmarks:
+            settings = dataclasses.replace(settings, smooth_landmarks=False)
+            if not args.quiet:
+                print(f"landmarks: {args.landmarks} is already smoothed ({track.smoothed}): not smoothed again")
+        return TakeSource.from_track(track, args.landmarks), settings
+    return TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam), settings
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     prior, label = _load_prior(args, rig, settings)
     if not args.quiet:
         print(label, file=sys.stdout)
-    take = _take(args, settings)
+    take, settings = _take(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)
     result.write(args.out, args.format)

@@ -61,6 +61,9 @@ class LandmarkTrack:
     width: int | None = None
     height: int | None = None
     source: str | None = field(default=None, compare=False)
+    #: How the points were already smoothed ("kalman": ``python -m solver landmarks --smooth``), or None
+    #: (raw detections). A solve does not smooth such a track again (no double smoothing).
+    smoothed: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=np.float64).reshape(-1, N_POINTS, 2)
@@ -137,6 +140,7 @@ def read_landmarks(path: str | os.PathLike) -> LandmarkTrack:
     else:
         track = _parse_csv(text, path)
     track.source = str(path)
+    track.smoothed = _smoothed_marker(text)
 
     return check_track(track, path)
 
@@ -181,6 +185,17 @@ def _parse_csv(text: str, path: Path) -> LandmarkTrack:
     raise InputFileError(
         f"{path}, line {header_line + 1}: unrecognised CSV header (starts {', '.join(header[:4])!r}); "
         "expected the solver's 'frame,time,x0,y0,…,x67,y67' or OpenFace 2.0 columns 'x_0…x_67,y_0…y_67'")
+
+
+def _smoothed_marker(text: str) -> str | None:
+    """The ``# smoothed=kalman`` comment of a solver CSV's first lines, or None."""
+    for line in text.splitlines()[:4]:
+        line = line.strip()
+        if line.startswith("#"):
+            for tok in line.lstrip("#").split():
+                if tok.startswith("smoothed="):
+                    return tok.partition("=")[2] or None
+    return None
 
 
 def _parse_size_comment(s: str, width, height):
@@ -425,9 +440,11 @@ class LandmarkCsvWriter:
     exception (on an exception the temporary file is removed and ``path`` is left untouched).
     """
 
-    def __init__(self, path: str | os.PathLike, width: int | None = None, height: int | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, width: int | None = None, height: int | None = None,
+                 smoothed: str | None = None) -> None:
         self.path = Path(path)
         self.width, self.height = width, height
+        self.smoothed = smoothed
         self.rows = 0
         self.lost = 0
         self._fh = None
@@ -438,6 +455,8 @@ class LandmarkCsvWriter:
         self._fh = self._ctx.__enter__()
         if self.width is not None and self.height is not None:
             self._fh.write(f"# width={int(self.width)} height={int(self.height)}\n")
+        if self.smoothed:
+            self._fh.write(f"# smoothed={self.smoothed}\n")
         self._fh.write(",".join(SOLVER_COLUMNS) + "\n")
         return self
 

@@ -214,3 +214,114 @@ class PoseKalman:
             self.rotation.x[:, 0] /= np.linalg.norm(self.rotation.x[:, 0])
         t = self.translation.predict(time)
         return self._quat_out(), t
+
+
+# ----------------------------------------------------------------------------- fixed-interval smoothing
+def rts_smooth(values: np.ndarray, times: np.ndarray | None = None, observed: np.ndarray | None = None,
+               order: int = 2, process_noise: float = 5e4, measurement_noise: float = 1.5,
+               dt: float = 1 / 30) -> np.ndarray:
+    """Zero-lag fixed-interval smoothing of a whole sequence: the :class:`PolyKalman` forward pass,
+    then the Rauch–Tung–Striebel backward pass (Rauch, Tung & Striebel 1965).
+
+    ``values`` (T, D) with rows where ``observed`` is False (default: rows with NaN) predicted
+    through, not fused; ``times`` (T,) in s (default ``dt`` steps). Same motion model and noise as
+    the causal filter, so the forward pass is exactly what :class:`PolyKalman` outputs online; the
+    backward pass adds what later frames know, so a peak (a blink) is not delayed. Every coordinate
+    shares one covariance (see :class:`PolyKalman`), so the cost is O(T·D·(order+1)) plus T tiny
+    (order+1)² matrix products. Rows before the first observation stay NaN; rows after the last
+    observation hold the filter's prediction only until callers mask them.
+
+    >>> t = np.arange(40) / 30.0
+    >>> z = np.where(np.abs(t - 0.66) < 0.05, 1.0, 0.0)[:, None]           # a 3-frame pulse
+    >>> int(np.argmax(rts_smooth(z, t)[:, 0])), int(np.argmax(_causal(z, t)[:, 0]) > 20)
+    (20, 1)
+    """
+    Z = np.asarray(values, dtype=np.float64)
+    T, D = Z.shape
+    obs = np.isfinite(Z).all(axis=1)
+    if observed is not None:
+        obs &= np.asarray(observed, bool)
+    out = np.full((T, D), np.nan)
+    if not obs.any():
+        return out
+    n, r2 = order + 1, float(measurement_noise) ** 2
+    steps = np.full(max(T - 1, 0), float(dt))
+    if times is not None:  # repeated or backwards time stamps: the nominal step (as PolyKalman does)
+        d = np.diff(np.asarray(times, np.float64))
+        steps = np.where(np.isfinite(d) & (d > 0), d, float(dt))
+    models: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    first = int(np.argmax(obs))
+    init = PolyKalman(D, order, process_noise, measurement_noise, dt)
+    init._init_state(Z[first])                         # the causal filter's own initialisation
+    x, P = init.x, init.P
+    xf = np.empty((T, D, n))
+    Pf, Pp, Fs = (np.zeros((T, n, n)) for _ in range(3))
+    xf[first], Pf[first], Pp[first], Fs[first] = x, P, P, np.eye(n)
+    # Forward: the filter. Python loops over frames with (n × n) and (D × n) products only: the
+    # covariance is shared by all D coordinates, which is what makes this cheap.
+    steady = None  # (step, predicted P, gain, filtered P) once the covariance has converged
+    for k in range(first + 1, T):
+        h = float(steps[k - 1])
+        if h not in models:
+            models[h] = (_transition(order, h), _process_noise(order, h, process_noise))
+        F, Q = models[h]
+        x = x @ F.T
+        if steady is not None and steady[0] == h and obs[k]:
+            _, Pk, g, P = steady               # converged: the same covariances every frame
+            x += (Z[k] - x[:, 0])[:, None] * g
+            Pp[k], Fs[k], xf[k], Pf[k] = Pk, F, x, P
+            continue
+        P_prev = P
+        P = F @ P @ F.T + Q
+        Pp[k], Fs[k] = P, F
+        if obs[k]:
+            g = P[:, 0] / (P[0, 0] + r2)
+            Pk = P
+            x = x + (Z[k] - x[:, 0])[:, None] * g
+            P = P - g[:, None] * P[0]
+            if np.abs(P - P_prev).max() <= 1e-9 * np.abs(P).max():
+                steady = (h, Pk, g, P)
+        else:
+            steady = None
+        xf[k], Pf[k] = x, P
+    # Backward (RTS): x_s[k] = x_f[k] + C_k (x_s[k+1] − F x_f[k]),  C_k = P_f[k] Fᵀ P_p[k+1]⁻¹
+    C = Pf[first:T - 1] @ Fs[first + 1:].transpose(0, 2, 1) @ np.linalg.inv(Pp[first + 1:])
+    # x_s[k] = x_f[k] (I − Fᵀ Cᵀ) + x_s[k+1] Cᵀ in row form: both matrices precomputed per frame
+    A = np.eye(n) - Fs[first + 1:].transpose(0, 2, 1) @ C.transpose(0, 2, 1)
+    Ct = C.transpose(0, 2, 1)
+    xs = xf[T - 1]
+    out[T - 1] = xs[:, 0]
+    for k in range(T - 2, first - 1, -1):
+        j = k - first
+        xs = xf[k] @ A[j] + xs @ Ct[j]
+        out[k] = xs[:, 0]
+    return out
+
+
+def _causal(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The causal filter's output over a sequence (for comparison with :func:`rts_smooth`)."""
+    kf = PolyKalman(values.shape[1], 2, 5e4, 1.5)
+    return np.array([kf.update(z, t) for z, t in zip(values, times)])
+
+
+def rts_smooth_pose(quaternions: np.ndarray, translations: np.ndarray, times: np.ndarray | None = None,
+                    observed: np.ndarray | None = None, filt: "PoseKalman | None" = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-lag smoothing of a head-pose sequence with :class:`PoseKalman`'s motion models:
+    quaternions (T, 4) wxyz sign-aligned to a continuous path first (q ≡ −q), smoothed and
+    renormalised; translations (T, 3) smoothed as :func:`rts_smooth` does."""
+    filt = filt or PoseKalman()
+    Q = np.array(quaternions, dtype=np.float64)
+    ok = np.isfinite(Q).all(1) & np.isfinite(np.asarray(translations, np.float64)).all(1)
+    ok = ok if observed is None else ok & np.asarray(observed, bool)
+    idx = np.flatnonzero(ok)
+    if idx.size:  # each observed quaternion on the side of the previous observed one
+        q = Q[idx] / np.linalg.norm(Q[idx], axis=1, keepdims=True)
+        flips = np.r_[1.0, np.where(np.einsum("ij,ij->i", q[1:], q[:-1]) < 0, -1.0, 1.0)]
+        Q[idx] = q * np.cumprod(flips)[:, None]
+    r, t = filt.rotation, filt.translation
+    qs = rts_smooth(Q, times, ok, r.order, r.process_noise, r.measurement_noise, r.dt)
+    qs /= np.maximum(np.linalg.norm(qs, axis=1, keepdims=True), 1e-12)
+    ts = rts_smooth(np.asarray(translations, np.float64), times, ok, t.order, t.process_noise,
+                    t.measurement_noise, t.dt)
+    return qs, ts

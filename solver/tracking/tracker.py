@@ -329,7 +329,9 @@ class FaceTracker:
         if prior is not None:
             if hasattr(prior, "begin_frame") and not self._began:
                 # the previous frame's weights; None on the first frame after a (re)start
-                prior.begin_frame(None if self.rvec_ is None else self.weights_.copy())
+                # (None also when the temporal term is off: the term then adds nothing)
+                prior.begin_frame(None if self.rvec_ is None or not self.settings.temporal_term
+                                  else self.weights_.copy())
                 self._began = True
             if self.settings.prior_scale != 1.0:
                 prior = _ScaledPrior(prior, self.settings.prior_scale)

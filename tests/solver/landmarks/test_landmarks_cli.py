@@ -28,7 +28,7 @@ def video_runs(tmp_path_factory):
     video = shared_path("videos", "single_face.mp4")
     d = tmp_path_factory.mktemp("cli")
     outputs = {}
-    for name, extra in (("smooth", ["--overlay", d / "sheet.png"]), ("raw", ["--no-smooth"])):
+    for name, extra in (("smooth", ["--smooth", "--overlay", d / "sheet.png"]), ("raw", [])):
         out = d / f"{name}.csv"
         cap = io.StringIO()
         with contextlib.redirect_stdout(cap):
@@ -45,8 +45,10 @@ def test_video_summary_and_columns(video_runs):
     assert "landmarks: 72 frames, 0 lost," in stdout and "frames/s" in stdout
     lines = out.read_text().splitlines()
     assert lines[0] == "# width=640 height=360"
-    assert lines[1].split(",") == SOLVER_COLUMNS
+    assert lines[1] == "# smoothed=kalman"   # 'solve' does not smooth it again
+    assert lines[2].split(",") == SOLVER_COLUMNS
     track = read_landmarks(out)
+    assert track.smoothed == "kalman" and read_landmarks(video_runs["raw"][2]).smoothed is None
     assert len(track) == 72 and not track.lost.any()
     np.testing.assert_allclose(track.times, np.arange(72) / 30, atol=1e-5)
 

@@ -91,3 +91,66 @@ def test_pose_kalman_predicts_on_lost_frames():
     assert abs(t[0] - 3.0) < 0.05
     assert abs(quat_to_rvec(q)[1] - 0.6) < 0.01
     assert abs(np.linalg.norm(q) - 1) < 1e-12
+
+
+# ------------------------------------------------------------------ fixed-interval (RTS) smoothing
+def test_rts_matches_a_brute_force_gaussian_posterior():
+    """The RTS output is the posterior mean of the same linear-Gaussian model, computed densely."""
+    from solver.tracking.kalman import _process_noise, _transition, rts_smooth
+
+    rng = np.random.default_rng(1)
+    T, dt, q, r = 25, 1 / 30, 2e3, 0.7
+    z = np.cumsum(rng.normal(0, 1, T))[:, None]
+    out = rts_smooth(z, np.arange(T) * dt, order=2, process_noise=q, measurement_noise=r, dt=dt)
+    # dense information form: the filter's init (mean [z0, 0, 0], covariance P0), the motion
+    # model between frames, an observation of the position on every later frame
+    n = 3
+    F, Q = _transition(2, dt), _process_noise(2, dt, q)
+    Qi = np.linalg.inv(Q)
+    A = np.zeros((T * n, T * n))
+    b = np.zeros(T * n)
+    P0i = np.linalg.inv(np.diag([r ** 2, (r / dt * 10) ** 2, (r / dt ** 2 * 10) ** 2]))
+    A[:n, :n] += P0i
+    b[:n] += P0i @ np.array([z[0, 0], 0.0, 0.0])
+    for k in range(1, T):
+        A[k * n, k * n] += 1 / r ** 2
+        b[k * n] += z[k, 0] / r ** 2
+        G = np.hstack([-F, np.eye(n)])
+        idx = np.arange((k - 1) * n, (k + 1) * n)
+        A[np.ix_(idx, idx)] += G.T @ Qi @ G
+    x = np.linalg.solve(A, b)
+    np.testing.assert_allclose(out[:, 0], x[::n], atol=1e-6)
+
+
+def test_rts_has_no_lag_where_the_causal_filter_has():
+    from solver.tracking.kalman import rts_smooth
+
+    t = np.arange(60) / 30
+    ramp = np.clip((t - 1.0) * 30, 0, 10)[:, None]          # starts at rest, 10 px in 1/3 s
+    causal = LandmarkKalman(1)
+    c = np.array([causal.update(np.array([[v[0], 0.0]]))[0, 0] for v in ramp])
+    s = rts_smooth(np.column_stack([ramp, np.zeros_like(ramp)]), t, process_noise=5e4)[:, 0]
+    mid = int(np.argmin(np.abs(ramp[:, 0] - 5)))
+    assert abs(s[mid] - 5) < abs(c[mid] - 5)
+    assert abs(s[mid] - 5) < 0.6
+
+
+def test_rts_bridges_lost_rows_and_keeps_leading_nan():
+    from solver.tracking.kalman import rts_smooth
+
+    z = np.arange(20, dtype=float)[:, None] * np.ones((1, 4))
+    z[:3] = np.nan
+    z[10:12] = np.nan
+    out = rts_smooth(z, np.arange(20) / 30)
+    assert np.isnan(out[:3]).all()
+    np.testing.assert_allclose(out[10:12, 0], [10, 11], atol=0.3)
+
+
+def test_rts_pose_handles_the_quaternion_double_cover():
+    from solver.tracking.kalman import rts_smooth_pose
+
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (12, 1))
+    q[::2] *= -1                                             # same rotation, alternating sign
+    qs, ts = rts_smooth_pose(q, np.zeros((12, 3)), np.arange(12) / 30)
+    np.testing.assert_allclose(np.abs(qs[:, 0]), 1.0, atol=1e-9)
+    np.testing.assert_allclose(ts, 0.0, atol=1e-12)
