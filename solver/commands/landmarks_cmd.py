@@ -125,7 +125,11 @@ def run(args) -> int:
         pts = landmarks_from_image(img, src, aam=aam)
         dt = time.perf_counter() - t0
         if pts is None:
-            raise FacecapError(f"{args.image}: no face found (try --detector mediapipe, or a larger/frontal face)")
+            other = "dlib" if args.detector == "mediapipe" else "mediapipe"
+            tried = ("MediaPipe, and MediaPipe on dlib's face boxes" if args.detector == "mediapipe"
+                     else "dlib's HOG and CNN detectors")
+            raise FacecapError(f"{args.image}: no face found ({tried}); try --detector {other}, or a "
+                               "larger, better-lit, more frontal face")
         write_landmarks(out, LandmarkTrack.single(pts, img.shape[1], img.shape[0]))
         if args.overlay:
             write_png(args.overlay, face_tile(img, pts, Path(args.image).name, 512), compression=9)

@@ -79,14 +79,20 @@ class MediaPipeSource(LandmarkSource):
         mapping: path of another 478→68 table (JSON as in ``solver/data``).
         model_path: ``face_landmarker.task`` for the Tasks API (default: see ``solver.landmarks.mediapipe_source``).
         api: 'auto' (legacy Face Mesh when installed, else Tasks), 'face_mesh' or 'face_landmarker'.
+        fallback: when MediaPipe finds no face on the frame, find a face box with dlib's detectors
+            (HOG, then the CNN) and run MediaPipe on a crop around it before losing the frame
+            (:mod:`solver.landmarks.fallback`); a face found so is followed by crops on later frames.
     """
 
     name = "mediapipe"
 
     def __init__(self, static: bool = False, max_faces: int = 2, min_detection_confidence: float = 0.5,
                  min_tracking_confidence: float = 0.5, mapping: str | os.PathLike | None = None,
-                 model_path: str | os.PathLike | None = None, api: str = "auto") -> None:
+                 model_path: str | os.PathLike | None = None, api: str = "auto", fallback: bool = True) -> None:
         self.static = static
+        self.fallback = fallback
+        self._fallback = None
+        self._crop_hint: np.ndarray | None = None  # the box of a face the fallback found last frame
         self.max_faces = max_faces
         self.min_detection_confidence = min_detection_confidence
         self.min_tracking_confidence = min_tracking_confidence
@@ -131,19 +137,40 @@ class MediaPipeSource(LandmarkSource):
         if image is None:
             raise FacecapError("the mediapipe landmark source needs the frame image")
         pts = self.raw_points(image)
+        if pts is None and self.fallback:
+            pts = self._fallback_points(image, index)
+        else:
+            self._crop_hint = None
         if pts is None:
             self.counts["lost"] += 1
             return None
         return self.W_[:, : pts.shape[0]] @ pts
 
+    def _fallback_points(self, image: np.ndarray, index: int) -> np.ndarray | None:
+        """478 points from a crop around a dlib face box (or last frame's face), or None."""
+        from .fallback import FaceBoxFallback
+
+        if self._fallback is None:
+            self._fallback = FaceBoxFallback()
+        pts = self._fallback.find(image, index, static=self.static, hint=self._crop_hint)
+        self._crop_hint = None if pts is None else np.array(
+            [pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()])
+        if pts is not None:
+            self.counts["fallback"] = self.counts.get("fallback", 0) + 1
+        return pts
+
     def reset(self) -> None:
         self.close()
         self.last_box_ = None
+        self._crop_hint = None
 
     def close(self) -> None:
         if self._mesh is not None:
             self._mesh.close()
             self._mesh = None
+        if self._fallback is not None:
+            self._fallback.close()
+            self._fallback = None
 
     def stats(self) -> dict[str, int]:
         return dict(self.counts)
