@@ -60,6 +60,8 @@ def test_two_takes_two_rigs(case):
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("facecap: ")]
     assert any("solving" in ln for ln in lines) and any("wrote" in ln for ln in lines)
     assert sum("baked" in ln for ln in lines) == 4
+    # no --prior: the bundled default prior, said once per rig (the batch never solves without one silently)
+    assert sum("prior: facecap default (Live Link Face ROM takes, MIT)" in ln for ln in lines) == 2
     assert out.exists() and not list(out.parent.glob(".*.tmp.blend"))
     bpy.ops.wm.open_mainfile(filepath=str(out))
     from facecap_addon import keyframes
@@ -93,6 +95,14 @@ def _obj_set(tmp_path):
     lmv = tmp_path / "lmv.json"
     lmv.write_text(json.dumps({"idx_to_landmark_verts": list(range(68))}))
     return rig, folder, lmv
+
+
+def test_no_prior_is_explicit_and_said(case, tmp_path):
+    (va, la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object", "FaceA",
+             "--no-prior", "--out", str(tmp_path / "np.blend"))
+    assert r.returncode == 0, r.stderr
+    assert "facecap: FaceA: prior: none (--no-prior)" in r.stdout
 
 
 def test_script_mode_import_rig(case, tmp_path):
