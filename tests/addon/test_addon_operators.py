@@ -32,18 +32,26 @@ def take(tmp_path):
 
 
 def _solver_reference(take, prior=None):
-    """What the solver itself gives on the same landmarks (the add-on must key exactly this)."""
+    """What the solver itself gives on the same landmarks (the add-on must key exactly this): the
+    capture session with the scene's settings (a whole take: fixed-interval smoothing) and, without a
+    prior file, the bundled default prior."""
     import cv2
 
-    from solver.tracking.tracker import TrackerSettings, solve_sequence
+    from facecap_addon.settings import capture_settings
+    from solver.session import CaptureSession
+    from solver.take import TakeSource, build_prior
 
     rig = rig_io.rig_from_object(take["obj"], solver_names=scene_io.solve_selection(take["obj"])[1])
     _, pts = scene_io.read_landmark_tracks(take["clip"], T)            # what the add-on solves from
     np.testing.assert_allclose(pts, take["pts"], atol=1e-3)
+    s = take["scene"].facecap
+    settings = capture_settings(s, FPS)
+    if prior is None and s.use_prior:
+        prior = build_prior(rig, None, settings)
     cv2.setRNGSeed(0)
-    return solve_sequence(rig, take["cam"], list(pts), prior=prior,
-                          settings=TrackerSettings(fps=FPS, jaw_mode=take["scene"].facecap.jaw_mode),
-                          times=np.arange(T) / FPS)
+    result = CaptureSession(rig, take["cam"], prior, settings).run(
+        TakeSource.from_arrays(pts, np.arange(T) / FPS, fps=FPS))
+    return [type("Frame", (), {"weights": w})() for w in result.weights]
 
 
 def test_register_panels_and_operators():
