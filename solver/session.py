@@ -106,7 +106,7 @@ class CaptureSession:
                     yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
             # the fit runs in a worker thread so that progress (and cancel) go on meanwhile
             actor, report, warning = yield from threaded_steps(
-                lambda progress: self._fit_actor(frames, settings, progress), "calibrating the actor")
+                lambda progress: self._fit_actor(frames, tracker_settings(settings), progress), "calibrating the actor")
             tracker = self._tracker(actor, settings)
             result = yield from self._solve(iter(frames), len(frames), tracker, settings, take.label, chunk)
             result.actor_rig, result.actor_report = (actor, report) if report is not None else (None, None)
