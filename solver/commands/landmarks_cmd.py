@@ -88,7 +88,7 @@ def _make_smoother(enabled: bool, fps: float):
     try:
         from ..tracking.kalman import LandmarkKalman  # H1's filter; imported lazily
     except ImportError as exc:
-        raise FacecapError(f"smoothing needs solver.tracking.kalman.LandmarkKalman ({exc}); use --no-smooth") from None
+        raise FacecapError(f"smoothing needs solver.tracking.kalman.LandmarkKalman ({exc}); leave out --smooth") from None
     return LandmarkKalman(dt=1.0 / fps if fps > 0 else 1 / 30)
 
 
