@@ -23,6 +23,23 @@ def _nan(shape) -> np.ndarray:
 class TakeResult:
     """Per-frame output of one take as plain arrays (NaN weights/pose on lost frames).
 
+    Parameters
+    ----------
+    names : list of str
+        The rig's shape names, the columns of ``weights``.
+    frames, times : ndarray, shape (T,)
+        Video frame indices and seconds.
+    weights : ndarray, shape (T, N)
+        Solved weights (NaN on lost frames).
+    lost, recovered : ndarray of bool, shape (T,)
+        No face / first frame after one.
+    rvecs, tvecs, quaternions : ndarray
+        Head pose per frame (see below).
+    reprojection_error_px, reprojection_max_px, prior_energy, prior_log_density, landmark_confidence : ndarray, shape (T,)
+        Quality per frame (see below).
+
+    Notes
+    -----
     ``frames`` (T,) video frame indices, ``times`` (T,) seconds, ``weights`` (T, N) in ``names``
     order, ``lost``/``recovered`` (T,) bool, ``rvecs``/``tvecs`` (T, 3) OpenCV camera-from-rig pose
     (rig units), ``quaternions`` (T, 4) wxyz; quality per frame: ``reprojection_error_px`` (mean)

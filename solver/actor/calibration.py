@@ -237,7 +237,23 @@ def fit_actor_from_landmarks(rig: Rig, landmarks, camera: Camera | None = None, 
                              ) -> tuple[Rig, ActorFitReport]:
     """The performer's actor rig from a take's 68-point landmarks (see module docstring).
 
-    Parameters: ``landmarks`` a :class:`~solver.landmarks.io.LandmarkTrack` or an array
+    Parameters
+    ----------
+    rig : Rig
+        The template rig (its shapes are kept; its neutral is replaced).
+    landmarks : LandmarkTrack or ndarray, shape (T, 68, 2)
+        The take's landmarks (see below).
+    camera, prior, neutral_frames, settings
+        See below; everything after ``*`` tunes the fit.
+
+    Returns
+    -------
+    actor_rig : Rig
+    report : ActorFitReport
+
+    Notes
+    -----
+    ``landmarks`` a :class:`~solver.landmarks.io.LandmarkTrack` or an array
     (T, 68, 2) px (NaN rows = lost; then ``times`` in s, default 30 fps); ``camera`` (default
     :meth:`Camera.guess` from the track's image size); ``prior`` the weight prior used by the
     tracker and the joint fit (None = no prior, not recommended: held expressions and identity

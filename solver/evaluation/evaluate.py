@@ -239,7 +239,29 @@ def evaluate_weights(rig, weights: np.ndarray, gt_weights: np.ndarray, regions: 
     """Evaluate solved ``weights`` (T, N) against true weights (T, N_gt) driving ``gt_rig``
     (default ``rig``; another rig of the same topology, e.g. the full set when ``rig`` is reduced).
 
-    ``regions``: region name → vertex indices (default :func:`default_regions` of ``rig``).
+    Parameters
+    ----------
+    rig : Rig
+        The rig the weights were solved on.
+    weights : ndarray, shape (T, N)
+        Solved weights in ``rig.names`` order (NaN rows = lost frames, skipped).
+    gt_weights : ndarray, shape (T, N_gt)
+        True weights, in ``expressions`` order (default ``gt_rig``'s names).
+    regions : dict, optional
+        Region name → vertex indices (default :func:`default_regions` of ``rig``).
+    gt_rig : Rig, optional
+        The rig the truth drives (default ``rig``).
+    frames, times : array_like, optional
+        Frame numbers and times for the per-frame table.
+    label : str
+        Names the take in reports.
+    expressions : list of str, optional
+        Names of the ``gt_weights`` columns.
+
+    Returns
+    -------
+    Evaluation
+        Per-vertex errors per frame and their summaries per region.
     """
     if regions is None:
         regions = default_regions(rig)

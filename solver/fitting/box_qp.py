@@ -65,6 +65,26 @@ def solve_box_qp(A: np.ndarray, c: np.ndarray, x0: np.ndarray, lo: np.ndarray | 
     stops changing — usually 1–3 small Cholesky solves when warm-started from the previous frame.
     If it has not settled after ``max_iter`` (it can cycle for a badly conditioned A), projected
     Newton with an Armijo search along the projection arc (Bertsekas 1982) finishes the job.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        Symmetric positive definite Hessian.
+    c : ndarray, shape (n,)
+        Linear term.
+    x0 : ndarray, shape (n,)
+        Starting point (the previous frame's solution warm-starts the active set).
+    lo, hi : float or ndarray, shape (n,)
+        Bounds; ``±inf`` for unbounded variables.
+    max_iter : int, default 12
+        Active-set iterations before the projected-Newton fallback.
+    tol : float, default 1e-9
+        Convergence tolerance of the fallback.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The minimiser, within the bounds.
     """
     return factorised_box_qp(A, c, x0, lo, hi, max_iter, tol)[0]
 

@@ -294,6 +294,38 @@ def fit_pose_and_weights(neutral: np.ndarray, deltas: np.ndarray, points: np.nda
     Same energy as :func:`fit_weights`; the rotation is updated multiplicatively
     (``R ← exp([ω]×) R``), so the 6 pose unknowns are unbounded (infinite bounds in the box QP).
     It removes the one-frame lag of "PnP against the previous frame's shape".
+
+    Parameters
+    ----------
+    neutral : ndarray, shape (68, 3)
+        The rig's landmark vertices at rest (rig units).
+    deltas : ndarray, shape (N, 68, 3)
+        Each shape's offset of those vertices.
+    points : ndarray, shape (68, 2)
+        The frame's landmarks, pixels.
+    R, t : ndarray, shapes (3, 3) and (3,)
+        Starting pose, camera-from-rig.
+    K : ndarray, shape (3, 3)
+        Camera intrinsics.
+    alpha0 : ndarray, shape (N,), optional
+        Starting weights (default zeros).
+    prior : prior term, optional
+        Any object with ``value_grad_hess`` (see the module docstring).
+    landmark_weights : ndarray, shape (68,), optional
+        Per-landmark weights of the pixel energy.
+    lower, upper : float
+        Bounds of every weight.
+    max_iter, tol, damping : int, float, float
+        Gauss–Newton iterations, step-size tolerance and Levenberg damping.
+    basis : LandmarkBasis, optional
+        Precomputed layout of ``neutral``/``deltas`` (the tracker keeps one per rig).
+
+    Returns
+    -------
+    fit : FitResult
+        Weights, energies and iterations.
+    R, t : ndarray
+        The refined pose.
     """
     lm = _Landmarks(neutral, deltas, points, K, landmark_weights, basis)
     N, L = lm.N, lm.L

@@ -40,7 +40,25 @@ MAX_DIST_COEFF = 1e3
 
 @dataclass
 class Camera:
-    """Pinhole intrinsics in pixels (0-based, origin at the top-left pixel's centre)."""
+    """Pinhole intrinsics in pixels (0-based, origin at the top-left pixel's centre).
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths, pixels.
+    cx, cy : float
+        Principal point, pixels.
+    width, height : int
+        The image size the intrinsics belong to (0 = unknown).
+    dist : ndarray, optional
+        OpenCV distortion coefficients (k1, k2, p1, p2[, k3 …]); empty = none.
+
+    Examples
+    --------
+    >>> cam = Camera.guess(640, 480)
+    >>> cam.K.shape, (cam.cx, cam.cy)
+    ((3, 3), (319.5, 239.5))
+    """
 
     fx: float
     fy: float

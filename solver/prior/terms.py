@@ -243,6 +243,20 @@ def make_prior(kde: KDEPrior, method: str | None = None, lam: float | None = Non
     closed-loop benchmark); ``lam`` overrides the method's λ (for ``"paper"`` it is relative: the
     energy λ/P equals ``lam`` at the median training frame), ``temporal`` adds
     :class:`TemporalPrior` with that weight, ``tau`` inflates the Gaussian/KDE covariance.
+
+    Parameters
+    ----------
+    kde : KDEPrior
+        The trained density, for the rig's shape names.
+    method : str, optional
+        One of :data:`METHODS` (default ``"facecap"``).
+    lam, temporal, tau : float, optional
+        Override the method's λ, add a temporal term, widen the covariance.
+
+    Returns
+    -------
+    prior term
+        An object with ``value_grad_hess`` and ``log_density`` (a :class:`SumPrior` with a temporal term).
     """
 
     method = method or "facecap"

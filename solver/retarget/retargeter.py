@@ -195,5 +195,20 @@ def retarget(weights, source_names, mapping: Mapping, targets=None) -> RetargetR
 
 
 def retarget_take(take, mapping: Mapping, targets=None) -> RetargetResult:
-    """Retarget a :class:`solver.retarget.livelink.Take` (its names and weights)."""
+    """Retarget a :class:`solver.retarget.livelink.Take` (its names and weights).
+
+    Parameters
+    ----------
+    take : Take
+        The source channels and their weights (T, N_source).
+    mapping : Mapping
+        Source → target rules (:func:`solver.retarget.mapping.load_mapping`).
+    targets : list of str, optional
+        The target rig's shape names (default: the mapping's targets).
+
+    Returns
+    -------
+    RetargetResult
+        The target weights (T, N_target) and what was left unmapped.
+    """
     return retarget(take.weights, take.names, mapping, targets)

@@ -46,6 +46,30 @@ def solve_pnp(object_points: np.ndarray, image_points: np.ndarray, camera: Camer
     With ``ransac``: RANSAC (threshold ``threshold_px``) then LM refinement on the inliers. Without:
     one ``SOLVEPNP_ITERATIVE`` solve, warm-started from ``rvec0``/``tvec0`` if given. ``dist``
     defaults to the camera's distortion; pass zeros when the points are already undistorted.
+
+    Parameters
+    ----------
+    object_points : ndarray, shape (n, 3)
+        Model points (the rig's landmark vertices), rig units.
+    image_points : ndarray, shape (n, 2)
+        Their pixels.
+    camera : Camera
+        Intrinsics.
+    rvec0, tvec0 : ndarray, shape (3,), optional
+        A starting pose (the previous frame's).
+    ransac : bool, default True
+        Reject gross outliers first (``cv2.solvePnPRansac``).
+    threshold_px, iterations, confidence : float, int, float
+        RANSAC's inlier threshold, iteration cap and confidence.
+    refine : bool, default True
+        Levenberg–Marquardt refinement on the inliers (``cv2.solvePnPRefineLM``).
+    dist : ndarray, optional
+        Distortion coefficients (default the camera's).
+
+    Returns
+    -------
+    PoseEstimate
+        ``rvec``, ``tvec``, ``ok`` (False: no pose from these points) and the inlier indices.
     """
     obj = np.ascontiguousarray(object_points, dtype=np.float64).reshape(-1, 3)
     img = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 2)
