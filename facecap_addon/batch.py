@@ -22,11 +22,12 @@ needed; Action ``<take>_<OBJ>``); ``--fit-actor`` first fits the performer's fac
 ``<rig> <take> Actor``, the rig itself untouched; ``--apply-mapping JSON|PRESET …`` (one for all or one per
 ``--apply-to`` object) sets their retarget rules first. ``--export-llf DIR`` also writes every
 solved take as a Live Link Face CSV, ``DIR/<take>_<rig>.csv`` (from its Action, as the panel's
-Export does; atomic). Each video is also loaded as a Movie Clip with the 68 landmark
-tracks. ``--camera``, ``--aam``, ``--prior`` and ``--landmarks`` pass through to the solver, and
-every capture setting has a flag (the same table as ``python -m solver solve``: ``--detector``,
-``--jaw-mode``, ``--prior-scale``, … see ``--help``); each take runs through the one capture session
-(:class:`solver.session.CaptureSession`). Progress goes to stdout as ``facecap: …`` lines; bad input ends with one
+Export does; atomic; rows at the app's 60 per second, ``--llf-fps FPS|source`` to choose). Each
+video is also loaded as a Movie Clip with the 68 landmark tracks. ``--camera``, ``--aam``,
+``--prior`` and ``--landmarks`` pass through to the solver, and every capture setting has a flag
+(the same table as ``python -m solver solve``: ``--detector``, ``--jaw-mode``, ``--prior-scale``, …
+see ``--help``); each take runs through the one capture session (:class:`solver.session.CaptureSession`).
+Progress goes to stdout as ``facecap: …`` lines; bad input ends with one
 ``facecap batch: error: …`` line on stderr and exit code 2 — checked before any work where it can
 be: the output path (writable, not an input), the .blend, landmark files against their videos (size,
 length, rate). Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
@@ -60,6 +61,7 @@ from solver.landmarks.io import read_landmarks  # noqa: E402
 from solver.options import add_arguments, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
 from solver.progress import run_steps  # noqa: E402
+from solver.retarget.livelink import add_llf_fps_argument  # noqa: E402
 from solver.session import CaptureSession  # noqa: E402
 from solver.take import TakeSource, build_prior, detect_steps, open_video_checked, resolve_camera  # noqa: E402
 from solver.validate import check_track_for_video  # noqa: E402
@@ -111,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "livelinkface, ict-facekit), one for all targets or one per target")
     ap.add_argument("--export-llf", metavar="DIR",
                     help="also write each solved take as a Live Link Face CSV, DIR/<take>_<rig>.csv")
+    add_llf_fps_argument(ap)
     ap.add_argument("--fit-actor", action="store_true",
                     help="fit the performer's face on each take before solving it (actor calibration "
                          "on the whole take) and bake onto a new actor copy of each rig, '<rig> <take> "
@@ -236,8 +239,9 @@ def _retarget_and_export(args, scene, take_name: str, baked: list, targets: list
     if args.export_llf:
         for obj, action in baked:
             path = Path(args.export_llf) / f"{take_name}_{obj.name}.csv"
-            take, _ = livelink_io.export_livelink_csv(action, path, obj, scene)
-            log(f"{take_name} → {obj.name}: wrote {take.n_frames} rows to {path}")
+            take, _ = livelink_io.export_livelink_csv(action, path, obj, scene, fps=args.llf_fps)
+            rate = "at the take's rate" if args.llf_fps is None else f"at {args.llf_fps:g} rows/s"
+            log(f"{take_name} → {obj.name}: wrote {take.n_frames} frames as a Live Link Face take {rate} to {path}")
 
 
 def _progress_logger(label: str):

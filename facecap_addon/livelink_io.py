@@ -13,7 +13,7 @@ recovers each row's time whatever the scene's frame rate is by then.
   shape keys through the rig's mapping (shape key → solver name; :func:`solver.names.map_shape_names`).
 * :func:`take_from_action` / :func:`export_livelink_csv` — an Action (keys read with
   ``foreach_get``) → :class:`KeyedTake` → a Live Link Face CSV (``solver.retarget.livelink.write_livelink_csv``,
-  atomic). Curves that share their key times are read exactly; otherwise they are sampled once
+  atomic; rows resampled to the app's 60 per second unless told otherwise). Curves that share their key times are read exactly; otherwise they are sampled once
   per frame over the keyed range.
 * :func:`take_from_result` — a solve's :class:`solver.result.TakeResult` as a take (head pose in
   the app's convention), for the batch and :mod:`.bake`.
@@ -29,8 +29,8 @@ import bpy
 import numpy as np
 
 from solver.errors import FacecapError
-from solver.retarget.livelink import (EYE_COLUMNS, HEAD_COLUMNS, head_ypr_from_livelink, head_ypr_to_livelink,
-                             read_livelink_csv, write_livelink_csv)
+from solver.retarget.livelink import (EYE_COLUMNS, HEAD_COLUMNS, LLF_FPS, head_ypr_from_livelink,
+                                     head_ypr_to_livelink, read_livelink_csv, write_livelink_csv)
 from solver.names import map_shape_names
 
 from . import keyframes, scene_io
@@ -308,9 +308,14 @@ def take_from_action(action, obj=None, scene=None) -> KeyedTake:
         solved=bool(action.get(SOLVED_TAG)), key_names=key_names)
 
 
-def export_livelink_csv(action, path, obj=None, scene=None, lost: str = "hold"):
+def export_livelink_csv(action, path, obj=None, scene=None, lost: str = "hold", fps: float | None = LLF_FPS):
     """Write a shape-key Action as a Live Link Face CSV (the app's 63 columns, ARKit PascalCase,
     head/eye angles from the Action's channels, zeros where it has none), atomically.
+
+    The rows are resampled at true times to ``fps`` per second (default the app's 60, at which
+    Live Link players stream rows; ``None`` writes one row per key / frame, at its own time) and
+    the count column is spelt as the current app does (``BlendshapeCount``), whatever the
+    imported take had.
 
     Returns ``(take, mapping)``: the :class:`KeyedTake` written and the
     :class:`solver.names.ShapeMapping` onto the app's channels (its ``unmapped_targets`` were written 0).
@@ -324,8 +329,7 @@ def export_livelink_csv(action, path, obj=None, scene=None, lost: str = "hold"):
     times = np.maximum(times, -take.start)       # float32 frames: a hair before the start is the start
     mapping = write_livelink_csv(path, take.names, take.weights, times,
                                  take.channel_array(HEAD_COLUMNS), take.channel_array(EYE_COLUMNS),
-                                 head_convention="livelink", lost=lost,
-                                 count_column=take.count_column, start_time=take.start)
+                                 head_convention="livelink", lost=lost, start_time=take.start, fps=fps)
     return take, mapping
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from .errors import FacecapError
 from .geometry.camera import Camera
+from .retarget.livelink import LLF_FPS
 from .rig import Rig
 from .settings import CaptureSettings
 
@@ -116,14 +117,15 @@ class TakeResult:
 
         write_weights_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(), self.frames)
 
-    def write_livelink_csv(self, path, lost: str = "hold"):
+    def write_livelink_csv(self, path, lost: str = "hold", fps: float | None = LLF_FPS):
         """Write a true Live Link Face CSV (the app's 63 columns; ``solver.retarget.livelink.write_livelink_csv``:
-        shapes mapped to ARKit, head pose in the app's signs, lost frames as ``lost`` says);
+        shapes mapped to ARKit, head pose in the app's signs, lost frames as ``lost`` says, rows
+        resampled to ``fps`` per second, 60 by default; ``None`` keeps the video's frames);
         returns the name mapping used (its ``unmapped_targets`` are written as 0)."""
         from .retarget.livelink import write_livelink_csv
 
         return write_livelink_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(),
-                                  head_convention="facecap", lost=lost)
+                                  head_convention="facecap", lost=lost, fps=fps)
 
     def flagged_frames(self) -> np.ndarray:
         """Positions of solved frames whose reprojection error or pose jump is above the quality
@@ -144,10 +146,11 @@ class TakeResult:
                                     f"{self.n_frames} frames, {self.n_lost} lost"))
         return out
 
-    def write(self, path, format: str = "rig"):
-        """Write the weights as ``"rig"`` (:meth:`write_weights_csv`) or ``"llf"`` (:meth:`write_livelink_csv`)."""
+    def write(self, path, format: str = "rig", llf_fps: float | None = LLF_FPS):
+        """Write the weights as ``"rig"`` (:meth:`write_weights_csv`) or ``"llf"`` (:meth:`write_livelink_csv`
+        at ``llf_fps`` rows per second)."""
         if format == "llf":
-            return self.write_livelink_csv(path)
+            return self.write_livelink_csv(path, fps=llf_fps)
         if format != "rig":
             raise FacecapError(f"unknown weights format {format!r}: choose 'rig' or 'llf'")
         return self.write_weights_csv(path)

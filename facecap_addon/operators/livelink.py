@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from solver.errors import FacecapError
+from solver.retarget.livelink import LLF_FPS
 
 from .. import livelink_io, rig_io
 from .common import abspath, reports_errors, rig_object, settings
@@ -84,7 +85,7 @@ class FACECAP_OT_import_livelink(bpy.types.Operator):
 
 class FACECAP_OT_export_livelink(bpy.types.Operator):
     """Write the Take Action (or the rig's current shape-key Action) as a Live Link Face CSV: the
-    app's 63 columns, ARKit names, head and eye angles, the take's own timecodes"""
+    app's 63 columns, ARKit names, head and eye angles, the take's own timecodes, 60 rows per second"""
 
     bl_idname = "facecap.export_livelink"
     bl_label = "Export Live Link Face CSV"
@@ -95,6 +96,17 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
     filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
     check_existing: BoolProperty(default=True, options={"HIDDEN"},
                                  description="Warn before overwriting a file")
+    rate: EnumProperty(
+        name="Rows per Second",
+        items=[("APP", f"{LLF_FPS:g} fps (Live Link Face)",
+                f"One row every 1/{LLF_FPS:g} s, as the app records: Live Link players stream rows at this "
+                "rate whatever the timecodes say, so a take at another rate would play too fast or slow"),
+               ("SOURCE", "Take's Own Rate", "One row per key of the Take Action, at its own time"),
+               ("CUSTOM", "Custom", "Rows at the rate set below")],
+        default="APP", description="How many rows per second the file has (keys between video frames "
+                                   "are interpolated at their true times)")
+    custom_fps: FloatProperty(name="Custom Rate", default=LLF_FPS, min=1.0, max=1000.0,
+                              description="Rows per second of the file when Rows per Second is Custom")
 
     @classmethod
     def poll(cls, context):
@@ -113,6 +125,16 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
+    def fps(self) -> float | None:
+        """Rows per second the file is written at (``None``: the Action's own keys)."""
+        return {"APP": LLF_FPS, "SOURCE": None}.get(self.rate, self.custom_fps)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "rate")
+        if self.rate == "CUSTOM":
+            layout.prop(self, "custom_fps")
+
     @reports_errors
     def execute(self, context):
         obj = rig_object(context)
@@ -120,8 +142,10 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
         if not self.filepath:
             raise FacecapError("choose a CSV file to write")
         path = abspath(self.filepath)
-        take, mapping = livelink_io.export_livelink_csv(action, path, obj, context.scene)
-        text = f"wrote {take.n_frames} rows of '{action.name}' to {path}"
+        fps = self.fps()
+        take, mapping = livelink_io.export_livelink_csv(action, path, obj, context.scene, fps=fps)
+        rate = "one row per key" if fps is None else f"{fps:g} rows/s"
+        text = f"wrote {take.n_frames} frames of '{action.name}' to {path} ({rate})"
         if mapping.unmapped_targets:
             text += f" ({len(mapping.unmapped_targets)} Live Link channels no shape key drives, written 0)"
         self.report({"INFO"}, text)

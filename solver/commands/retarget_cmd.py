@@ -9,7 +9,8 @@ is a mapping JSON (:mod:`solver.retarget.mapping`) or a preset: ``arkit52``, ``l
 ``--target-names`` (names, or one text file of names) or ``--target-rig`` (an OBJ-set folder or rig
 ``.npz``; only its shape names are used) gives them. ``--format rig`` (default) writes facecap's
 rig layout under the target names; ``--format llf`` writes a true Live Link Face take (the targets
-mapped onto the app's 52 channels, head pose converted to the app's convention, eye angles kept).
+mapped onto the app's 52 channels, head pose converted to the app's convention, eye angles kept,
+rows resampled at true times to the app's 60 per second unless ``--llf-fps`` says otherwise).
 Prints which target shapes nothing drives and which source channels nothing uses.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 
 from ..errors import FacecapError, InputFileError
 from ..fileio import read_input_text
+from ..retarget.livelink import LOST_POLICIES, add_llf_fps_argument
 
 
 def register(subparsers) -> None:
@@ -40,8 +42,9 @@ def register(subparsers) -> None:
     targets.add_argument("--target-rig", help="target rig (OBJ-set folder or .npz): its shape names are the targets")
     p.add_argument("--format", default="rig", choices=("rig", "llf"),
                    help="rig = facecap rig layout under the target names (default); llf = Live Link Face take")
-    p.add_argument("--lost", default="hold", choices=("hold", "interpolate", "zero", "drop"),
+    p.add_argument("--lost", default="hold", choices=LOST_POLICIES,
                    help="with --format llf: how lost (NaN) frames are written (default hold)")
+    add_llf_fps_argument(p)
     p.add_argument("--verbose", action="store_true", help="also print which sources drive each target")
     p.set_defaults(func=run)
 
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.format == "llf":
         written = write_livelink_csv(args.out, result.names, result.weights, take.times, take.head_ypr,
                                      take.eye_ypr, head_convention=take.head_convention, lost=args.lost,
-                                     count_column=take.count_column or "BlendShapeCount")
+                                     fps=args.llf_fps)
         if written.unmapped_sources:
             print(f"target shapes with no Live Link Face channel (not written): {', '.join(written.unmapped_sources)}")
     else:

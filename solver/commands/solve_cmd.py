@@ -11,7 +11,8 @@ Kalman → PnP → joint pose+weight Gauss–Newton → pose Kalman per frame); 
 (default) writes facecap's layout: ``Timecode, BlendShapeCount``, one column per rig shape, head
 yaw/pitch/roll from the solved pose and a ``frame`` column, frames without a face as empty cells.
 ``--format llf`` writes a true Live Link Face CSV (the app's 63 columns in its order, the rig's
-shapes mapped to ARKit channels, head pose in the app's signs; see
+shapes mapped to ARKit channels, head pose in the app's signs, rows resampled at true times to the
+app's 60 per second, ``--llf-fps`` to choose another rate or ``source``; see
 :func:`solver.retarget.livelink.write_livelink_csv`). Without ``--camera`` the intrinsics are guessed from the image
 size (of the video, or the ``# width=… height=…`` line of the landmark CSV); a camera calibrated at
 another resolution is rescaled to the take's.
@@ -26,6 +27,7 @@ import numpy as np
 
 from ..errors import FacecapError, one_line
 from ..options import add_arguments, given_options, settings_from_args
+from ..retarget.livelink import add_llf_fps_argument
 from . import add_rig_arguments
 
 
@@ -45,7 +47,8 @@ def register(subparsers) -> None:
     p.add_argument("--format", choices=("rig", "llf"), default="rig",
                    help="rig: facecap's layout (the rig's shape names, head yaw/pitch/roll, a frame "
                         "column; default); llf: a true Live Link Face CSV (the app's 63 columns, "
-                        "ARKit names, lost frames hold the last pose)")
+                        "ARKit names, rows at 60 per second, lost frames hold the last pose)")
+    add_llf_fps_argument(p)
     p.add_argument("--no-quality", action="store_true",
                    help="do not write the per-frame quality report (OUT.quality.csv and OUT.quality.png: "
                         "reprojection error, prior energy, lost/recovered frames, pose jumps, flagged frames)")
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     take = _take(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)
-    result.write(args.out, args.format)
+    result.write(args.out, args.format, args.llf_fps)
     written = [] if args.no_quality else result.write_quality(args.out)
     if args.actor_out and result.actor_rig is not None:
         result.actor_rig.save(args.actor_out)

@@ -9,8 +9,14 @@ Layout of Epic's Live Link Face export (63 columns, in this order)::
 * ``Timecode`` is ``HH:MM:SS:FF.mmm``. ``FF`` counts frames at **60 per second even for 30 fps
   takes** (a 30 fps take advances ``FF`` by 2 per row) and ``.mmm`` is the fraction of such a
   1/60 s frame, so ``seconds = 3600·HH + 60·MM + SS + (FF + 0.mmm) / 60``.
-* Some exports spell the count column ``BlendshapeCount``; both are accepted (any case).
-* ``BlendShapeCount`` is the number of value columns after it: 61 (52 shapes + 3 head + 6 eye angles).
+* The count column is spelt ``BlendshapeCount`` by the current app (v1.4.2 takes) and
+  ``BlendShapeCount`` by older ones; both are read (any case), the current spelling is written
+  (consumers such as NeuroSync_Player drop the column by that exact name). Its value is the number
+  of value columns after it: 61 (52 shapes + 3 head + 6 eye angles).
+* Rows are written at the app's own **60 per second** by default (:data:`LLF_FPS`): consumers
+  (NeuroSync_Player, pylivelinkface's ``send_recording.py``) stream rows at a fixed 60/s whatever the
+  timecodes say, so a take at the video's 30 or 23.976 fps would play 2× or 2.5× fast.
+  :func:`resample_rows` puts the rows on that grid at true times (see :func:`write_livelink_csv`).
 * The 52 shape columns are ARKit's names in PascalCase in the app's order (:data:`LIVELINK_SHAPES`);
   ``…Left``/``…Right`` is the performer's own side. Values are written ``%.10f``, never empty, never
   negative; they are nominally 0..1 and may slightly exceed 1. Head and eye angles are radians (see
@@ -52,7 +58,13 @@ HEAD_COLUMNS = ("HeadYaw", "HeadPitch", "HeadRoll")
 EYE_COLUMNS = ("LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
                "RightEyeYaw", "RightEyePitch", "RightEyeRoll")
 LIVELINK_SHAPES = [n[0].upper() + n[1:] for n in ARKIT_NAMES]  # the app's 52 shape columns, in order
-LIVELINK_COLUMNS = ["Timecode", "BlendShapeCount", *LIVELINK_SHAPES, *HEAD_COLUMNS, *EYE_COLUMNS]
+COUNT_COLUMN = "BlendshapeCount"  # the current app's spelling (v1.4.2); older takes: BlendShapeCount
+LIVELINK_COLUMNS = ["Timecode", COUNT_COLUMN, *LIVELINK_SHAPES, *HEAD_COLUMNS, *EYE_COLUMNS]
+#: Rows per second of the Live Link Face files facecap writes, unless told otherwise: the app's own
+#: rate, at which every known consumer plays the rows (one row per 1/60 s, timecodes unread).
+LLF_FPS = 60.0
+LLF_FPS_HELP = ("rows per second of the Live Link Face file: a number, or 'source' for the take's own "
+                f"rate (default {LLF_FPS:g}, the app's rate, at which Live Link players stream rows)")
 LOST_POLICIES = ("hold", "interpolate", "zero", "drop")
 _COUNT_COLUMNS = {"blendshapecount"}  # lower-cased; covers BlendShapeCount and BlendshapeCount
 _NON_SHAPE = {c.lower() for c in HEAD_COLUMNS + EYE_COLUMNS} | _COUNT_COLUMNS | {"timecode", "frame"}
@@ -344,9 +356,104 @@ def _angles(a, n_rows: int, width: int, what: str) -> np.ndarray:
     return a
 
 
+def parse_llf_fps(value) -> float | None:
+    """A Live Link Face file's rows per second: a number (``60``, ``"29.97"``) or ``"source"``
+    (→ ``None``: the take's own rows and times); ``None`` → :data:`LLF_FPS`.
+
+    >>> parse_llf_fps("source"), parse_llf_fps("30"), parse_llf_fps(None)
+    (None, 30.0, 60.0)
+    """
+    if value is None:
+        return LLF_FPS
+    text = str(value).strip().lower()
+    if text == "source":
+        return None
+    try:
+        fps = float(text)
+    except ValueError:
+        fps = math.nan
+    if not (math.isfinite(fps) and 1.0 <= fps <= 1000.0):
+        raise ValueError(f"Live Link Face rate {value!r}: give rows per second (1 to 1000, e.g. 60) or 'source'")
+    return fps
+
+
+def add_llf_fps_argument(parser) -> None:
+    """Add ``--llf-fps`` (default :data:`LLF_FPS`; ``source`` keeps the take's rate) to an argparse
+    parser; ``args.llf_fps`` is then rows per second or ``None`` for the source rate."""
+    import argparse
+
+    def parse(text):
+        try:
+            return parse_llf_fps(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parser.add_argument("--llf-fps", type=parse, default=LLF_FPS, metavar="FPS|source", help=LLF_FPS_HELP)
+
+
+def _on_grid(times: np.ndarray, fps: float) -> bool:
+    """The rows already advance by one 1/fps step each (a repeated row allowed): a take recorded at
+    that rate (the app's 59.94 or 60 fps) is written as it is rather than blended between rows."""
+    steps = np.diff(times)
+    steps = steps[steps > 1e-6]
+    return bool(steps.size) and bool(np.all(np.abs(steps * fps - 1.0) < 0.02))
+
+
+def resample_rows(times, values, fps: float | None, angle_columns=(), dropped=None) -> tuple[np.ndarray, np.ndarray]:
+    """A take's rows at ``fps`` rows per second, values taken at the rows' true times.
+
+    Parameters
+    ----------
+    times : (T,) source times, seconds, not decreasing (rows that do not advance are ignored).
+    values : (T, C) source values, finite except on ``dropped`` rows.
+    fps : output rows per second; ``None`` keeps the source rows (less the dropped ones).
+    angle_columns : columns holding angles (radians), unwrapped before the interpolation so that a
+        turn through ±π is not interpolated the long way round.
+    dropped : (T,) bool, lost source frames to leave out (the ``drop`` policy): an output row is
+        left out when the source frame on screen at its time is dropped; the values interpolate
+        between the kept frames.
+
+    Returns
+    -------
+    (times, values) of the output rows. The output starts at the first source time and covers the
+    source's duration, its last frame included (``T`` frames at rate ``r`` last ``T / r`` s, so
+    ``round(T·fps / r)`` rows at a constant rate ``r``); a value between two source frames is
+    interpolated linearly, one after the last frame holds it. Source rows that already step by
+    1/fps are returned unchanged.
+
+    >>> t, v = resample_rows([0, 1 / 30, 2 / 30], [[0.0], [0.3], [0.6]], 60.0)
+    >>> len(t), v[:, 0].round(3).tolist()
+    (6, [0.0, 0.15, 0.3, 0.45, 0.6, 0.6])
+    """
+    times = np.asarray(times, dtype=np.float64).reshape(-1)
+    values = np.asarray(values, dtype=np.float64).reshape(len(times), -1)
+    dropped = np.zeros(len(times), dtype=bool) if dropped is None else np.asarray(dropped, dtype=bool)
+    source_fps = _estimate_fps(times)
+    if fps is None or not math.isfinite(source_fps) or _on_grid(times, fps):
+        return times[~dropped], values[~dropped]
+    advancing = np.ones(len(times), dtype=bool)
+    advancing[1:] = times[1:] > np.maximum.accumulate(times)[:-1]
+    times, values, dropped = times[advancing], values[advancing], dropped[advancing]
+    n_out = max(1, int(round((times[-1] - times[0] + 1.0 / source_fps) * fps)))
+    out_t = times[0] + np.arange(n_out) / fps
+    kept_t, kept = times[~dropped], values[~dropped].copy()
+    angles = list(angle_columns)
+    if angles:
+        kept[:, angles] = np.unwrap(kept[:, angles], axis=0)
+    out = np.column_stack([np.interp(out_t, kept_t, kept[:, c]) for c in range(kept.shape[1])])
+    if angles:
+        a = out[:, angles]
+        out[:, angles] = np.where(np.abs(a) > math.pi, (a + math.pi) % (2 * math.pi) - math.pi, a)
+    if dropped.any():  # the source frame on screen at each output time (a hair early counts as on time)
+        on_screen = np.searchsorted(times, out_t + 1e-6, side="right") - 1
+        keep = ~dropped[on_screen]
+        out_t, out = out_t[keep], out[keep]
+    return out_t, out
+
+
 def write_livelink_csv(path: str | os.PathLike, names, weights, times, head_ypr=None, eye_ypr=None, *,
-                       head_convention: str = "livelink", lost: str = "hold",
-                       count_column: str = "BlendShapeCount", start_time: float | str = 0.0) -> ShapeMapping:
+                       head_convention: str = "livelink", lost: str = "hold", count_column: str = COUNT_COLUMN,
+                       start_time: float | str = 0.0, fps: float | None = LLF_FPS) -> ShapeMapping:
     """Write a take exactly as the Live Link Face app does (63 columns, :data:`LIVELINK_COLUMNS`), atomically.
 
     Parameters
@@ -370,8 +477,14 @@ def write_livelink_csv(path: str | os.PathLike, names, weights, times, head_ypr=
         linear in time between tracked neighbours. ``"zero"``: 0 (neutral face, head frontal).
         ``"drop"``: lost frames (no finite weight) are left out, their timecodes skipped; any
         other NaN cell is held.
-    count_column : ``"BlendShapeCount"`` (current app) or ``"BlendshapeCount"`` (some versions);
-        its value is always 61, the number of value columns after it.
+    count_column : ``"BlendshapeCount"`` (:data:`COUNT_COLUMN`, the current app, v1.4.2) or
+        ``"BlendShapeCount"`` (older versions); its value is always 61, the number of value columns
+        after it.
+    fps : rows per second of the file (default :data:`LLF_FPS`, the app's 60, at which consumers
+        play rows whatever the timecodes say); ``None`` writes the source rows at their own times.
+        The rows are resampled at true times with :func:`resample_rows` (weights and head/eye
+        angles linear between source frames, the take's duration kept; lost frames filled by
+        ``lost`` first, or with ``"drop"`` the rows that fall on a lost frame left out).
 
     Returns the :class:`~solver.names.ShapeMapping` used (its ``unmapped_sources`` are shapes with no
     Live Link channel, its ``unmapped_targets`` the channels written as 0). Raises
@@ -411,8 +524,11 @@ def write_livelink_csv(path: str | os.PathLike, names, weights, times, head_ypr=
     if not tracked.any():
         raise FacecapError("no tracked frame to write: every frame's weights are NaN (lost)")
     if lost == "drop":
-        values, t = values[tracked], t[tracked]
-    values = _fill_lost(values, t, "hold" if lost == "drop" else lost)
+        values[tracked] = _fill_lost(values[tracked], t[tracked], "hold")  # other NaN cells are held
+    else:
+        values = _fill_lost(values, t, lost)
+    t, values = resample_rows(t, values, fps, range(len(LIVELINK_SHAPES), values.shape[1]),
+                              ~tracked if lost == "drop" else None)
     values[:, :len(LIVELINK_SHAPES)] = np.maximum(values[:, :len(LIVELINK_SHAPES)], 0.0)
     values = np.where((values < 0) & (values > -5e-11), 0.0, values) + 0.0  # never print "-0.0000000000"
 

@@ -56,10 +56,10 @@ def _take_file(tmp_path, which: str, spelling: str):
 
 def _assert_same_take(path_in, path_out):
     a, b = read_livelink_csv(path_in), read_livelink_csv(path_out)
-    head_in = path_in.read_text().splitlines()[0]
-    assert path_out.read_text().splitlines()[0] == head_in           # all 63 columns, same spelling
-    assert len(head_in.split(",")) == 63
-    assert a.names == b.names == LIVELINK_SHAPES and a.count_column == b.count_column
+    head_in = path_in.read_text().splitlines()[0].split(",")
+    assert path_out.read_text().splitlines()[0].split(",") == [head_in[0], "BlendshapeCount", *head_in[2:]]
+    assert len(head_in) == 63                                        # all 63 columns, today's app's spelling
+    assert a.names == b.names == LIVELINK_SHAPES and b.count_column == "BlendshapeCount"
     assert b.n_frames == a.n_frames
     np.testing.assert_allclose(b.times, a.times, rtol=0, atol=1e-3)             # 1 ms
     np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-6)         # float32 keys
@@ -81,7 +81,9 @@ def test_real_take_round_trip_through_an_action(which, spelling, sample_rig, tmp
     assert len(shapes) == 52 and set(props) == set(HEAD_COLUMNS + EYE_COLUMNS)
     scene.render.fps = 50                   # the Action keeps its own timing: a later rate change is harmless
     out = tmp_path / "out.csv"
-    assert bpy.ops.facecap.export_livelink(filepath=str(out)) == {"FINISHED"}
+    # a 60 fps take is already at the app's rate: the default export writes its rows as they are
+    rate = "APP" if which == "jmtechart" else "SOURCE"
+    assert bpy.ops.facecap.export_livelink(filepath=str(out), rate=rate) == {"FINISHED"}
     _assert_same_take(path, out)
     assert not list(tmp_path.glob("*.tmp"))                          # atomic write left nothing
 
@@ -119,7 +121,7 @@ def _synthetic_take(path, n=12, fps=30.0, seed=0, head=None):
     w = rng.uniform(0, 1, (n, 52))
     t = 3600.0 + np.arange(n) / fps
     eyes = rng.uniform(-0.3, 0.3, (n, 6))
-    write_livelink_csv(path, LIVELINK_SHAPES, w, t, head, eyes)
+    write_livelink_csv(path, LIVELINK_SHAPES, w, t, head, eyes, fps=None)  # a take at `fps`
     return read_livelink_csv(path)
 
 
@@ -225,7 +227,7 @@ def test_solved_take_exports_with_its_head_pose(tmp_path):
     out = bake.bake_result(scene, obj, ["jawOpen", "eyeBlink_L", "mouthSmile_L"], result, "solved")
     assert out["action"][bake.SOLVED_TAG]
     path = tmp_path / "solved.csv"
-    take, mapping = livelink_io.export_livelink_csv(out["action"], path, obj, scene)
+    take, mapping = livelink_io.export_livelink_csv(out["action"], path, obj, scene, fps=None)
     back = read_livelink_csv(path)
     ok = ~result.lost                                                  # lost frames have no keys
     assert back.n_frames == ok.sum()
@@ -251,7 +253,7 @@ def test_export_samples_every_frame_when_curves_have_different_keys(tmp_path):
         for kp in fc.keyframe_points:
             kp.interpolation = "LINEAR"
     path = tmp_path / "hand.csv"
-    livelink_io.export_livelink_csv(key.animation_data.action, path, obj, scene)
+    livelink_io.export_livelink_csv(key.animation_data.action, path, obj, scene, fps=None)
     back = read_livelink_csv(path)
     frames = np.arange(1, 10)
     np.testing.assert_allclose(back.times, (frames - 1) / 25.0, atol=1e-3)
@@ -288,3 +290,27 @@ def test_bake_with_channels_same_keys_with_or_without_fcurve_copy(copy, monkeypa
     assert props["HeadYaw"].group.name == keyframes.CHANNEL_GROUP
     for fc in keyframes.iter_fcurves(act):
         assert {kp.interpolation for kp in fc.keyframe_points} == {"LINEAR"}
+
+
+def test_export_writes_60_rows_per_second_at_true_times_unless_told(tmp_path):
+    """Live Link players stream rows at 60/s: a 30 fps solve is written at 60 rows/s by default,
+    each row the take at its true time; the operator's rate chooses another."""
+    scene = _scene(24)
+    obj = _small_rig(["jawOpen", "eyeBlink_L", "mouthSmile_L"], "Face")
+    scene.facecap.rig_object = obj
+    result = _take_result(lost=())
+    bake.bake_result(scene, obj, ["jawOpen", "eyeBlink_L", "mouthSmile_L"], result, "solved")
+    path = tmp_path / "solved.csv"
+    assert bpy.ops.facecap.export_livelink(filepath=str(path)) == {"FINISHED"}
+    back = read_livelink_csv(path)
+    assert back.n_frames == 2 * result.n_frames and back.count_column == "BlendshapeCount"
+    t = back.times - back.times[0]
+    np.testing.assert_allclose(t, np.arange(back.n_frames) / 60, atol=1e-4)   # 8 frames at 30 fps = 16 rows
+    np.testing.assert_allclose(back.weights[:, back.names.index("JawOpen")],
+                               np.interp(t, result.times, result.weights[:, 0]), atol=1e-6)
+    yaw = head_ypr_to_livelink(result.head_ypr())[:, 0]
+    np.testing.assert_allclose(back.head_ypr[:, 0], np.interp(t, result.times, yaw), atol=1e-6)
+    assert bpy.ops.facecap.export_livelink(filepath=str(path), rate="CUSTOM", custom_fps=30) == {"FINISHED"}
+    back = read_livelink_csv(path)
+    np.testing.assert_allclose(back.times - back.times[0], result.times, atol=1e-4)
+    np.testing.assert_allclose(back.weights[:, back.names.index("JawOpen")], result.weights[:, 0], atol=1e-6)

@@ -329,9 +329,12 @@ def test_batch_apply_to_and_export_llf(batch_case):
     toon_curves = _curves(toon.data.shape_keys.animation_data.action, toon)
     np.testing.assert_allclose(toon_curves["Jaw"][1], np.clip(0.5 * src["jawOpen"][1], 0, 1), atol=1e-6)
     np.testing.assert_allclose(toon_curves["browInnerUp_R"][1], np.clip(src["browInnerUp"][1], 0, 1), atol=1e-6)
-    back = read_livelink_csv(csv)
-    np.testing.assert_allclose(back.times, (src["jawOpen"][0] - 1) / 24, atol=1e-3)
-    np.testing.assert_allclose(back.weights[:, back.names.index("JawOpen")], src["jawOpen"][1], atol=1e-6)
+    back = read_livelink_csv(csv)                                      # rows at the app's 60/s, true times
+    times = (src["jawOpen"][0] - 1) / 24
+    assert len(times) == 8 and back.n_frames == 16                    # 8 frames at 30 fps last 8/30 s
+    np.testing.assert_allclose(back.times, np.arange(16) / 60, atol=1e-3)
+    np.testing.assert_allclose(back.weights[:, back.names.index("JawOpen")],
+                               np.interp(back.times, times, src["jawOpen"][1]), atol=1e-6)
     assert np.abs(back.head_ypr).max() > 0                              # the solved head pose
 
 

@@ -215,7 +215,14 @@ def test_solve_writes_a_true_live_link_face_csv(setup):
                            out="llf.csv")) == 0
     header = (d / "llf.csv").read_text().splitlines()[0].split(",")
     assert header == list(LIVELINK_COLUMNS)
+    rows = read_livelink_csv(d / "llf.csv")
+    assert rows.n_frames == 24 and rows.fps == 60                 # 12 frames at 30 fps: 24 rows at the app's 60/s
+    assert main(solve_args(d, "--no-prior", "--jaw-mode", "fixed", "--format", "llf", "--quiet",
+                           "--llf-fps", "source", out="llf.csv")) == 0
     take = read_livelink_csv(d / "llf.csv")
+    assert take.n_frames == 12 and take.fps == 30
+    # every other row is a video frame (to the landmark file's times, written to 1 µs)
+    np.testing.assert_allclose(rows.weights[::2], take.weights, atol=1e-4)
     rig_take_ok = np.arange(12) != 5
     assert np.isfinite(take.weights).all()
     jaw = take.weights[:, take.names.index("JawOpen")]

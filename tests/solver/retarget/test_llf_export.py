@@ -54,15 +54,16 @@ def test_written_take_reads_back_positionally_like_a_real_take(tmp_path):
     ypr = rng.uniform(-0.4, 0.4, (T, 3))
     times = np.arange(T) / 30.0
     path = tmp_path / "take.csv"
-    write_livelink_csv(path, ICT_NAMES, w, times, ypr, head_convention="facecap")
+    write_livelink_csv(path, ICT_NAMES, w, times, ypr, head_convention="facecap", fps=None)  # the source's rows
     rows = rows_of(path)
-    assert rows[0] == real_header  # same 63 columns in the same order as the app's own take
-    pos = {name: i for i, name in enumerate(real_header)}  # read by position, as consumers do
+    # the same 63 columns in the same order as the app's own take (the count column spelt as today's app)
+    assert rows[0] == [real_header[0], "BlendshapeCount", *real_header[2:]]
+    pos = {name: i for i, name in enumerate(rows[0])}  # read by position, as consumers do
     col = {n: k for k, n in enumerate(ICT_NAMES)}
     for k, row in enumerate(rows[1:]):
         assert len(row) == 63 and all(cell != "" for cell in row)
         assert row[pos["Timecode"]] == f"00:00:00:{2 * k:02d}.000"  # FF counts at 60/s in a 30 fps take
-        assert row[pos["BlendShapeCount"]] == "61"
+        assert row[pos["BlendshapeCount"]] == "61"
         v = {name: float(row[i]) for name, i in pos.items() if i >= 2}
         for name, j in col.items():
             if llf_name(name) in v:
@@ -88,7 +89,7 @@ def test_real_take_round_trip(tmp_path, parts, spelling):
     assert take.count_column == spelling
     out = tmp_path / "out.csv"
     write_livelink_csv(out, take.names, take.weights, take.times, take.head_ypr, take.eye_ypr,
-                       count_column=take.count_column)
+                       count_column=take.count_column, fps=None)
     back = read_livelink_csv(out)
     assert back.names == take.names and back.count_column == spelling
     np.testing.assert_allclose(back.weights, take.weights, rtol=0, atol=1e-6)
@@ -120,7 +121,7 @@ def test_head_signs_follow_the_app(tmp_path):
     }
     ypr = np.array([rvec_to_ypr(r) for r, _ in cases.values()])
     path = tmp_path / "t.csv"
-    write_livelink_csv(path, ["jawOpen"], np.zeros((3, 1)), np.arange(3) / 30, ypr, head_convention="facecap")
+    write_livelink_csv(path, ["jawOpen"], np.zeros((3, 1)), np.arange(3) / 30, ypr, head_convention="facecap", fps=None)
     take = read_livelink_csv(path)
     np.testing.assert_allclose(take.head_ypr, [e for _, e in cases.values()], atol=1e-9)
     np.testing.assert_allclose(head_ypr_to_livelink(head_ypr_to_livelink(ypr)), ypr)
@@ -145,7 +146,7 @@ def solve_like(T=10):
 def test_lost_frames_never_leave_empty_cells(tmp_path, lost, jaw, tc_rows):
     names, w, times, head = solve_like()
     path = tmp_path / "t.csv"
-    write_livelink_csv(path, names, w, times, head, head_convention="facecap", lost=lost)
+    write_livelink_csv(path, names, w, times, head, head_convention="facecap", lost=lost, fps=None)
     rows = rows_of(path)[1:]
     assert len(rows) == tc_rows and all(c != "" for r in rows for c in r)
     take = read_livelink_csv(path)
@@ -161,7 +162,7 @@ def test_a_channel_never_tracked_is_written_zero(tmp_path):
     w = np.column_stack([np.linspace(0, 1, 5), np.full(5, np.nan)])  # mouthClose never solved
     w[2] = np.nan  # and one lost frame
     path = tmp_path / "t.csv"
-    write_livelink_csv(path, ["jawOpen", "mouthClose"], w, np.arange(5) / 30, lost="drop")
+    write_livelink_csv(path, ["jawOpen", "mouthClose"], w, np.arange(5) / 30, lost="drop", fps=None)
     take = read_livelink_csv(path)
     assert take.n_frames == 4
     np.testing.assert_allclose(take.weights[:, take.names.index("JawOpen")], [0, 0.25, 0.75, 1])
@@ -183,7 +184,7 @@ def test_timecode_start_and_values_format(tmp_path):
     j, c = take.names.index("JawOpen"), take.names.index("MouthClose")
     assert take.weights[0, j] == pytest.approx(1.05)  # above 1 is kept, as the app does
     assert take.weights[1, c] == 0.0  # negatives are written 0
-    assert len(take.names) == 52 and LIVELINK_COLUMNS[:2] == ["Timecode", "BlendShapeCount"]
+    assert len(take.names) == 52 and LIVELINK_COLUMNS[:2] == ["Timecode", "BlendshapeCount"]
 
 
 def test_bad_input(tmp_path):

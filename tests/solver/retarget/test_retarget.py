@@ -102,7 +102,7 @@ def test_third_rig_from_ict_names_merges_split_pairs(ict_take):
 
 def test_third_rig_from_livelink_names_splits_single_channels(tmp_path, ict_take):
     path = tmp_path / "take.csv"  # the same take as Live Link Face channels (one BrowInnerUp, one CheekPuff)
-    write_livelink_csv(path, *ict_take, np.arange(T) / 30, lost="zero")
+    write_livelink_csv(path, *ict_take, np.arange(T) / 30, lost="zero", fps=None)
     take = read_livelink_csv(path)
     res = retarget(take.weights, take.names, Mapping.from_dict(TOON))
     ok = np.arange(T) != 3
