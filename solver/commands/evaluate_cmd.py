@@ -33,8 +33,13 @@ def register(subparsers) -> None:
     add_rig_arguments(p, rig_help="rig: OBJ-set folder or rig .npz (the one the weights were solved on)", landmark_help="JSON with the rig's 68 landmark vertex indices (for --gt-landmarks)")
     p.add_argument("--vertex-indices", help="ICT-style vertex_indices.json with idx_to_fitting_verts (the face "
                                             "region; default: --landmark-vertices if it has that list)")
-    p.add_argument("--weights", nargs="+", required=True, help="solved weights CSV(s) (python -m solver solve --out)")
-    p.add_argument("--labels", nargs="+", help="a name per --weights file (default: file names)")
+    # "extend": --weights A.csv --weights B.csv and --weights A.csv B.csv both evaluate A and B (with
+    # argparse's default "store" a second flag silently replaced the first)
+    p.add_argument("--weights", nargs="+", action="extend", required=True, metavar="CSV",
+                   help="solved weights CSV(s) (python -m solver solve --out); several after one flag "
+                        "or the flag repeated, each evaluated")
+    p.add_argument("--labels", nargs="+", action="extend", metavar="NAME",
+                   help="a name per --weights file, in the same order (default: file names)")
     gt = p.add_mutually_exclusive_group(required=True)
     gt.add_argument("--gt-weights", help="true weights: Live Link Face CSV or weights CSV (names are mapped)")
     gt.add_argument("--gt-meshes", help="true geometry: an OBJ or a folder of OBJs, frame number in the file name")

@@ -273,6 +273,17 @@ def test_evaluate_cli_tables_report_and_heatmap(tmp_path, capsys):
     lines = (tmp_path / "r.csv").read_text().splitlines()
     assert len(lines) == 1 + 2 * 8 and lines[0].startswith("take,frame,time,expression,lost,face_mean_cm")
     assert (tmp_path / "h.png").stat().st_size > 1000
+    # the flag repeated (and mixed with several after one flag): every file is evaluated, none replaced
+    write_weights_csv(tmp_path / "c.csv", rig.names, G, times)
+    code = main(["evaluate", "--rig", str(rig_path), "--weights", str(tmp_path / "a.csv"), "--labels", "A",
+                 "--weights", str(tmp_path / "b.csv"), str(tmp_path / "c.csv"), "--labels", "B", "C",
+                 "--gt-weights", str(tmp_path / "gt.csv"), "--report", str(tmp_path / "r3.csv")])
+    assert code == 0
+    rows = (tmp_path / "r3.csv").read_text().splitlines()[1:]
+    assert len(rows) == 3 * 8 and [r.split(",")[0] for r in rows[::8]] == ["A", "B", "C"]
+    first = [r.split(",")[5] for r in rows]
+    assert len(set(first[16:])) == 1 and float(first[16]) < 1e-9 < float(first[0])   # C is the truth itself
+    capsys.readouterr()
     # frames that do not overlap: one line, exit 2
     write_weights_csv(tmp_path / "late.csv", rig.names, G, times, frames=np.arange(100, 108))
     code = main(["evaluate", "--rig", str(rig_path), "--weights", str(tmp_path / "a.csv"),
