@@ -54,6 +54,7 @@ if __package__ in (None, ""):
 
 import bpy  # noqa: E402
 
+from solver.commands import add_version_argument, use_plain_help  # noqa: E402
 from solver.errors import FacecapError, one_line, print_warnings_as_lines  # noqa: E402
 from solver.fileio import (Terminated, check_output_path, exit_code, interrupts_as_exceptions,  # noqa: E402
                            release_after_interrupt)
@@ -120,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "Actor'; the rigs themselves are left untouched")
     ap.add_argument("--out", required=True, help="output .blend (written atomically)")
     add_arguments(ap)
+    add_version_argument(ap)
+    use_plain_help(ap)
     return ap
 
 

@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from .commands import add_version_argument, use_plain_help
 from .errors import FacecapError, one_line, print_warnings_as_lines
 from .fileio import Terminated, exit_code, interrupts_as_exceptions, release_after_interrupt
 
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m solver",
         description="facecap solver: markerless monocular face capture onto blendshape rigs.",
         epilog="Run 'python -m solver COMMAND --help' for a command's options.")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -43,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    use_plain_help(parser)  # help texts come from docstrings: print them without reST markup
     return parser
 
 
