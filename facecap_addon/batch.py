@@ -59,6 +59,7 @@ from solver.errors import FacecapError, one_line, print_warnings_as_lines  # noq
 from solver.fileio import (Terminated, check_output_path, exit_code, interrupts_as_exceptions,  # noqa: E402
                            release_after_interrupt)
 from solver.landmarks.io import read_landmarks  # noqa: E402
+from solver.landmarks.native_logs import quiet_native_logs  # noqa: E402
 from solver.options import add_arguments, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
 from solver.progress import run_steps  # noqa: E402
@@ -400,4 +401,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    quiet_native_logs()            # MediaPipe/TFLite/OpenCV log lines off (MediaPipe loads lazily)
     sys.exit(main())               # under blender -b … -P this also sets Blender's exit code

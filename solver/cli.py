@@ -50,8 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; errors are one line on stderr (exit 2), :class:`FacecapWarning` one
-    ``warning: …`` line each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
+    """Run one command; errors are one line on stderr (exit 2), warnings one ``warning: …`` line
+    each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
     intact) with exit 130 / 143."""
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -71,5 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+def run_as_program() -> int:
+    """``python -m solver``: :func:`main` with the native libraries' log lines off (set before
+    MediaPipe, TFLite or OpenCV load; :mod:`solver.landmarks.native_logs`). A script calling
+    :func:`main` keeps its own logging."""
+    from .landmarks.native_logs import quiet_native_logs
+
+    quiet_native_logs()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_as_program())

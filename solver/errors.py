@@ -51,8 +51,11 @@ def one_line(text) -> str:
 
 
 def print_warnings_as_lines(prefix: str = "warning: "):
-    """A context manager under which every :class:`FacecapWarning` is printed as one line
-    ``prefix + message`` on stderr (each time it is raised); other warnings are untouched."""
+    """A context manager under which every warning is printed as one plain line on stderr: a
+    :class:`FacecapWarning` as ``prefix + message`` (each time it is raised), any other (NumPy's,
+    a library's) as ``prefix + message (Category)`` as often as Python's filters show it, never
+    with the source file, line number and code that Python's default format adds (which reads like
+    a crash)."""
     import contextlib
     import sys
     import warnings
@@ -64,10 +67,13 @@ def print_warnings_as_lines(prefix: str = "warning: "):
             shown = warnings.showwarning
 
             def show(message, category, filename, lineno, file=None, line=None):
-                if issubclass(category, FacecapWarning):
-                    print(f"{prefix}{one_line(message)}", file=sys.stderr, flush=True)
-                else:
-                    shown(message, category, filename, lineno, file, line)
+                text = one_line(message)
+                if not issubclass(category, FacecapWarning):
+                    text += f" ({category.__name__})"
+                print(f"{prefix}{text}", file=sys.stderr if file is None else file, flush=True)
             warnings.showwarning = show
-            yield
+            try:
+                yield
+            finally:
+                warnings.showwarning = shown
     return manager()
