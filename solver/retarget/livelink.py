@@ -3,7 +3,7 @@ take (:func:`write_livelink_csv`) or in facecap's rig-named layout (:func:`write
 
 Layout of Epic's Live Link Face export (63 columns, in this order)::
 
-    Timecode,BlendShapeCount,EyeBlinkLeft,…,TongueOut,HeadYaw,HeadPitch,HeadRoll,LeftEyeYaw,…,RightEyeRoll
+    Timecode,BlendshapeCount,EyeBlinkLeft,…,TongueOut,HeadYaw,HeadPitch,HeadRoll,LeftEyeYaw,…,RightEyeRoll
     13:13:04:31.652,61,0.1236470118,…
 
 * ``Timecode`` is ``HH:MM:SS:FF.mmm``. ``FF`` counts frames at **60 per second even for 30 fps
