@@ -27,7 +27,6 @@ import contextlib
 import os
 import re
 import sys
-import tempfile
 import threading
 
 KEEP_ENV = "FACECAP_NATIVE_LOGS"
