@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from .commands import add_version_argument, use_plain_help
 from .errors import FacecapError, one_line, print_warnings_as_lines
 from .fileio import Terminated, exit_code, interrupts_as_exceptions, release_after_interrupt
 
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m solver",
         description="facecap solver: markerless monocular face capture onto blendshape rigs.",
         epilog="Run 'python -m solver COMMAND --help' for a command's options.")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -43,12 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    use_plain_help(parser)  # help texts come from docstrings: print them without reST markup
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; errors are one line on stderr (exit 2), :class:`FacecapWarning` one
-    ``warning: …`` line each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
+    """Run one command; errors are one line on stderr (exit 2), warnings one ``warning: …`` line
+    each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
     intact) with exit 130 / 143."""
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -68,5 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+def run_as_program() -> int:
+    """``python -m solver``: :func:`main` with the native libraries' log lines off (set before
+    MediaPipe, TFLite or OpenCV load; :mod:`solver.landmarks.native_logs`). A script calling
+    :func:`main` keeps its own logging."""
+    from .landmarks.native_logs import quiet_native_logs
+
+    quiet_native_logs()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_as_program())
