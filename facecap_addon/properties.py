@@ -58,9 +58,9 @@ def option_property(opt):
         limits["min"] = opt.minimum if kind is float else int(opt.minimum)
     if opt.soft_maximum is not None:
         limits["soft_max"] = opt.soft_maximum if kind is float else int(opt.soft_maximum)
-    if kind is int:
-        return IntProperty(default=value, **limits, **common)
     value = opt.none_value if value is None else value
+    if kind is int:
+        return IntProperty(default=int(value), **limits, **common)
     precision = 6 if 0 < abs(value) < 0.01 else 3
     return FloatProperty(default=value, precision=precision, **limits, **common)
 

@@ -78,6 +78,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("smooth_pose", "solve", label="Smooth Head Pose (Kalman)"),
     Option("actor_calibration", "solve", label="Actor Calibration"),
     Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s"),
+    Option("frame_start", "solve", flag="--start", label="First Video Frame", minimum=-1, none_value=-1),
+    Option("frame_end", "solve", flag="--end", label="Last Video Frame", minimum=-1, none_value=-1),
     # --- landmarks
     Option("detector", "landmarks", label="Detector"),
     # --- advanced: tracker internals

@@ -85,9 +85,12 @@ class CaptureSession:
         With ``settings.actor_calibration`` "take" the landmarks of every frame are gathered first
         (detected, for a video), the actor is fitted on them and the take is solved with it; with
         "online" the actor is learnt during the first ``actor_seconds`` and those frames are
-        solved again with it. The actor rig ends up in ``TakeResult.actor_rig``.
+        solved again with it. The actor rig ends up in ``TakeResult.actor_rig``. With
+        ``settings.frame_start``/``frame_end`` only those video frames are read and solved (at
+        their true times), by every entry point alike.
         """
         settings = self.settings_for(take)
+        take = take.restricted(settings.frame_start, settings.frame_end)
         screened = self._screened(take)
         if settings.actor_calibration == "take":
             frames = []
@@ -163,6 +166,12 @@ class CaptureSession:
             if (i + 1) % chunk == 0:
                 yield Progress(i + 1, max(total, i + 1), f"frame {frame}")
         if not inputs:
+            if settings.frame_start is not None or settings.frame_end is not None:
+                from .take import describe_range
+
+                raise FacecapError(f"{label}: no frame of the take is in the frame range "
+                                   f"{describe_range(settings.frame_start, settings.frame_end)}; choose frames "
+                                   "the take has (counted from 0, as in the landmark file's frame column)")
             raise InputFileError(f"{label}: the take has no frames to solve (empty video or landmark file)")
         if online and not resolved and tracker.finish():
             results[:tracker.n_buffered_] = tracker.resolve_buffer()

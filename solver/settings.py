@@ -14,6 +14,7 @@ table, :data:`solver.options.OPTIONS`, so a field added here appears everywhere 
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from .errors import FacecapError
@@ -178,6 +179,12 @@ class CaptureSettings(TrackerSettings):
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
+    frame_start : int or None, default None
+        First video frame to solve, counted from 0 as in the ``frame`` column of landmark and
+        weights files (empty: the take's first). The solved frames keep their true times, so their
+        keys land where the whole take's would.
+    frame_end : int or None, default None
+        Last video frame to solve, inclusive, counted from 0 (empty: the take's last).
     """
 
     jaw_mode: str = "contour"
@@ -186,6 +193,8 @@ class CaptureSettings(TrackerSettings):
     prior_lambda: float | None = None
     actor_calibration: str = "off"
     actor_seconds: float = 5.0
+    frame_start: int | None = None
+    frame_end: int | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -200,3 +209,11 @@ class CaptureSettings(TrackerSettings):
             raise FacecapError(f"prior method must be one of {PRIOR_METHODS}, got {self.prior_method!r}")
         if self.prior_lambda is not None and not self.prior_lambda > 0:
             raise FacecapError(f"the prior weight λ must be a positive number, got {self.prior_lambda}")
+        for name in ("frame_start", "frame_end"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, numbers.Integral) and value >= 0):
+                raise FacecapError(f"{name.replace('_', ' ')} must be a video frame number ≥ 0 "
+                                   f"(counted from 0), got {value!r}")
+        if self.frame_start is not None and self.frame_end is not None and self.frame_end < self.frame_start:
+            raise FacecapError(f"empty frame range: the last frame ({self.frame_end}) comes before the "
+                               f"first ({self.frame_start})")

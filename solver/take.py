@@ -44,7 +44,8 @@ class TakeSource:
 
     ``frames`` yields ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker
     smooths them); ``total`` is the frame count (an estimate for some videos; 0 = unknown);
-    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages.
+    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages;
+    ``span`` the first and last frame numbers when known (a video: 0 and its frame count − 1).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -52,6 +53,7 @@ class TakeSource:
     image_size: tuple[int, int] | None = None
     fps: float | None = None
     label: str = "take"
+    span: tuple[int, int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -63,7 +65,8 @@ class TakeSource:
         check_track(track, label)
         if len(track) and track.lost.all():
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
-        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label)
+        span = (int(track.frames.min()), int(track.frames.max())) if len(track) else None
+        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span)
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -81,7 +84,8 @@ class TakeSource:
         def gen() -> Iterator[LandmarkFrame]:
             for f, t, p in zip(frames, times, points):
                 yield int(f), float(t), (None if np.isnan(p).any() else p)
-        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label)
+        span = (int(frames.min()), int(frames.max())) if len(frames) else None
+        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label, span)
 
     @classmethod
     def from_video(cls, path, detector: str = "dlib", aam=None) -> "TakeSource":
@@ -90,8 +94,52 @@ class TakeSource:
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
-        return cls(iter_video_landmarks(path, detector=detector, aam=aam), int(reader.frame_count),
-                   (int(reader.width), int(reader.height)), float(reader.fps), str(path))
+        count = int(reader.frame_count)
+        return cls(iter_video_landmarks(path, detector=detector, aam=aam), count,
+                   (int(reader.width), int(reader.height)), float(reader.fps), str(path),
+                   (0, count - 1) if count > 0 else None)
+
+    def restricted(self, start: int | None = None, end: int | None = None) -> "TakeSource":
+        """The take's frames ``start``–``end`` (video frame numbers, inclusive; None: open end).
+
+        A range that starts past a known frame count is an error now; one that turns out to hold
+        no frame is an error when the take has been read (:meth:`CaptureSession.steps`). Reading
+        stops after ``end``, so the rest of a video is not decoded.
+
+        >>> t = TakeSource.from_arrays(np.zeros((10, 68, 2)), np.arange(10) / 30).restricted(3, 5)
+        >>> [f for f, _, _ in t.frames], t.total
+        ([3, 4, 5], 3)
+        """
+        if start is None and end is None:
+            return self
+        if start is not None and end is not None and end < start:
+            raise FacecapError(f"{self.label}: empty frame range {start}–{end} (the last frame comes "
+                               "before the first)")
+        first, last = self.span if self.span is not None else (None, None)
+        if last is not None and ((start is not None and start > last) or (end is not None and end < first)):
+            raise FacecapError(f"{self.label}: frame range {describe_range(start, end)} is outside the "
+                               f"take (frames {first}–{last})")
+        lo = 0 if start is None else start
+        hi = end if last is None else (last if end is None else min(end, last))
+        if first is not None:
+            lo = max(lo, first)
+        frames = self.frames
+
+        def gen() -> Iterator[LandmarkFrame]:
+            for row in frames:
+                if row[0] < lo:
+                    continue
+                if hi is not None and row[0] > hi:
+                    break          # frames come in order: nothing after the range is read
+                yield row
+        total = (hi - lo + 1) if hi is not None else 0
+        return TakeSource(gen(), total, self.image_size, self.fps, self.label,
+                          (lo, hi) if hi is not None else None)
+
+
+def describe_range(start: int | None, end: int | None) -> str:
+    """``"10–20"``, ``"10–end"``, ``"start–20"``."""
+    return f"{'start' if start is None else start}–{'end' if end is None else end}"
 
 
 def open_video_checked(path):

@@ -35,7 +35,8 @@ def _changed_value(field: str) -> tuple[list[str], object]:
     if field in CHOICES:
         new = next(c for c in CHOICES[field] if c != value)
         return [opt.cli_flag, new], new
-    new = (value + 1) if kind is int else (0.5 if not value else value * 2)
+    new = ((1 if value is None else value + 1) if kind is int
+           else (0.5 if not value else value * 2))
     return [opt.cli_flag, str(new)], new
 
 
