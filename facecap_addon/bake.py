@@ -69,7 +69,8 @@ def camera_from_rig_matrices(rvecs: np.ndarray, tvecs: np.ndarray, unit_scale: f
 
 def bake_result(scene, obj, key_names, result, action_name: str, replace: bool = False,
                 interpolation: str = "LINEAR", head_pose: str = "NONE", cam_obj=None,
-                clip=None) -> dict:
+                clip=None, timing: str = "TRUE_TIME", tolerance: float = 0.0,
+                controls: str | None = None) -> dict:
     """Write a :class:`solver.result.TakeResult` into new Actions; returns what was written.
 
     The shape-key Action also keys the solved head pose as the Live Link Face channels
@@ -78,28 +79,48 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
     (:func:`.livelink_io.tag_action`), so it exports as a Live Link Face take with its head pose.
     With ``clip``, the solved landmarks projected into the image are also written as the
     ``FaceCapFit.*`` tracks (locked, orange): the fit drawn over the footage in the clip editor.
+
+    ``timing`` "TRUE_TIME" keys each video frame at its true time (fractional scene frames when
+    the rates differ); "SCENE_FRAMES" keys every whole scene frame the take spans, interpolated
+    from the true-time solve (:func:`.keyframes.whole_frame_samples`). ``tolerance`` > 0 drops the
+    shape-key and channel keys linear interpolation reproduces within it
+    (:func:`.keyframes.reduce_keys`). ``controls``: also key the weights as ARKit-named custom
+    properties of the control Empty of that name (:mod:`.controls`; Action ``<take>_controls``).
     """
     frames = keyframes.scene_frames(scene, result.times)
     if clip is not None and result.projected is not None:
         write_landmark_tracks(clip, result.frames, result.projected, FIT_PREFIX, FIT_COLOR)
     take = livelink_io.take_from_result(result, frames, scene, action_name)
-    action = keyframes.bake_shape_keys(obj.data.shape_keys, key_names, result.weights, frames,
+    key_frames, weights, channels = frames, result.weights, take.channels
+    if timing == "SCENE_FRAMES":
+        key_frames, weights = keyframes.whole_frame_samples(frames, result.weights)
+        channels = {n: keyframes.whole_frame_samples(frames, v)[1] for n, v in channels.items()}
+    elif timing != "TRUE_TIME":
+        raise ValueError(f"timing must be one of {keyframes.KEY_TIMINGS}, got {timing!r}")
+    action = keyframes.bake_shape_keys(obj.data.shape_keys, key_names, weights, key_frames,
                                        action_name, replace=replace, interpolation=interpolation,
-                                       channels=take.channels)
+                                       channels=channels, tolerance=tolerance)
     livelink_io.tag_action(action, take)   # tagged solved: prior training from Actions skips it
     store_quality(action, result, frames)
-    out = {"action": action, "frames": frames}
+    out = {"action": action, "frames": key_frames}
+    if controls:
+        from .controls import bake_controls
+
+        out["controls"], out["controls_action"] = bake_controls(
+            scene, result.names, weights, key_frames, f"{action_name}_controls", channels, replace,
+            interpolation, tolerance, controls)
     if head_pose in ("OBJECT", "CAMERA"):
         if cam_obj is None:
             cam_obj = setup_blender_camera(scene, result.camera)
         out["pose_action"] = bake_head_pose(scene, obj, cam_obj, result, frames, head_pose,
                                             f"{action_name}_head" if head_pose == "OBJECT"
-                                            else f"{action_name}_camera", replace, interpolation)
+                                            else f"{action_name}_camera", replace, interpolation,
+                                            timing == "SCENE_FRAMES")
     return out
 
 
 def bake_head_pose(scene, obj, cam_obj, result, frames, mode: str, name: str, replace: bool,
-                   interpolation: str):
+                   interpolation: str, whole_frames: bool = False):
     """Key the head (``mode="OBJECT"``) or the camera (``"CAMERA"``) so the solved pose is seen.
 
     ``M`` maps the rig object's local coordinates to camera-local ones; the object's scale
@@ -124,6 +145,11 @@ def bake_head_pose(scene, obj, cam_obj, result, frames, mode: str, name: str, re
         loc, rot, _ = Matrix(world.tolist()).decompose()
         locs[i] = loc
         quats[i] = rot
+    if whole_frames:                       # keys on whole scene frames, interpolated
+        quats = keyframes._continuous_quaternions(quats)
+        _, locs = keyframes.whole_frame_samples(frames, locs)
+        frames, quats = keyframes.whole_frame_samples(frames, quats)
+        quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     target = obj if mode == "OBJECT" else cam_obj
     return keyframes.bake_transform(target, frames, locs, quats, name, replace=replace,
                                     interpolation=interpolation)

@@ -22,7 +22,10 @@ needed; Action ``<take>_<OBJ>``); ``--fit-actor`` first fits the performer's fac
 ``<rig> <take> Actor``, the rig itself untouched; ``--apply-mapping JSON|PRESET …`` (one for all or one per
 ``--apply-to`` object) sets their retarget rules first. ``--export-llf DIR`` also writes every
 solved take as a Live Link Face CSV, ``DIR/<take>_<rig>.csv`` (from its Action, as the panel's
-Export does; atomic). Each video is also loaded as a Movie Clip with the 68 landmark
+Export does; atomic). ``--start``/``--end`` solve only those video frames (counted from 0);
+``--keys-on-scene-frames`` keys whole scene frames (interpolated) instead of each video frame's true
+time, ``--reduce-keys TOL`` drops keys linear interpolation reproduces within TOL, ``--controls`` also
+keys the weights as ARKit-named properties of a "FaceCap Controls" empty that drivers can read. Each video is also loaded as a Movie Clip with the 68 landmark
 tracks. ``--camera``, ``--aam``, ``--prior`` and ``--landmarks`` pass through to the solver, and
 every capture setting has a flag (the same table as ``python -m solver solve``: ``--detector``,
 ``--jaw-mode``, ``--prior-scale``, … see ``--help``); each take runs through the one capture session
@@ -66,6 +69,7 @@ from solver.validate import check_track_for_video  # noqa: E402
 
 from . import livelink_io, retarget_io, rig_io, scene_io  # noqa: E402
 from .bake import bake_result  # noqa: E402
+from .controls import CONTROLS_NAME  # noqa: E402
 
 
 class BatchError(FacecapError):
@@ -96,6 +100,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="overwrite existing Actions of the same name (default: keep them)")
     ap.add_argument("--head-pose", choices=["none", "object", "camera"], default="none",
                     help="also key the head pose on the rig object or on the camera")
+    ap.add_argument("--keys-on-scene-frames", action="store_true",
+                    help="key every whole scene frame, interpolated from the solve (default: a key at "
+                         "each video frame's true time, between scene frames when the rates differ)")
+    ap.add_argument("--reduce-keys", type=float, default=0.0, metavar="TOL",
+                    help="drop keys that linear interpolation between the kept ones reproduces within "
+                         "TOL (a weight, e.g. 0.005; default 0: keep every key)")
+    ap.add_argument("--controls", action="store_true",
+                    help="also key the weights as ARKit-named custom properties of an empty 'FaceCap "
+                         "Controls' ('FaceCap Controls <rig>' with several rigs) for drivers")
     ap.add_argument("--match-scene", action="store_true",
                     help="set the scene frame rate and range from the first video (a new scene, "
                          "made when no --blend is given, always takes them)")
@@ -155,6 +168,8 @@ def _check_args(args) -> None:
     if args.apply_mapping and len(args.apply_mapping) not in (1, len(args.apply_to)):
         raise BatchError(f"--apply-mapping needs one mapping or one per --apply-to object "
                          f"({len(args.apply_to)}), got {len(args.apply_mapping)}")
+    if not args.reduce_keys >= 0:
+        raise BatchError(f"--reduce-keys needs a tolerance ≥ 0 (a weight, e.g. 0.005), got {args.reduce_keys}")
     if args.export_llf and Path(args.export_llf).exists() and not Path(args.export_llf).is_dir():
         raise BatchError(f"{args.export_llf}: --export-llf needs a folder, this is a file")
     if args.blend:
@@ -352,8 +367,13 @@ def run(args) -> int:
             cam_obj = None
             if args.head_pose != "none":
                 cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
+            controls = None
+            if args.controls:
+                controls = CONTROLS_NAME if len(rigs) == 1 else f"{CONTROLS_NAME} {obj.name}"
             out = bake_result(scene, obj, keys, result, name, args.replace, "LINEAR",
-                              args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None)
+                              args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None,
+                              "SCENE_FRAMES" if args.keys_on_scene_frames else "TRUE_TIME",
+                              args.reduce_keys, controls)
             if not args.no_quality:
                 result.write_quality(Path(args.out).resolve().parent / f"{out['action'].name}.csv")
             flagged = result.flagged_frames()

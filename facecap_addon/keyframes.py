@@ -71,6 +71,75 @@ def property_name(data_path: str) -> str | None:
     return None
 
 
+#: Where keys go: each video frame's true time (fractional scene frames when the rates differ), or
+#: whole scene frames interpolated from the true-time solve.
+KEY_TIMINGS = ("TRUE_TIME", "SCENE_FRAMES")
+
+
+def whole_frame_samples(frames, values) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (T, N) keyed at increasing, possibly fractional ``frames`` (T,), resampled at
+    every whole frame they span by linear interpolation between the two nearest samples.
+
+    A whole frame next to a NaN sample (a lost frame) is NaN, unless it falls exactly on a finite
+    sample: lost stays lost, and a take already on whole frames comes back unchanged.
+
+    >>> f, v = whole_frame_samples([1.0, 2.25, 3.5], np.array([[0.0], [1.0], [np.nan]]))
+    >>> f.tolist(), v.ravel().round(3).tolist()
+    ([1.0, 2.0, 3.0], [0.0, 0.8, nan])
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    values = np.asarray(values, dtype=np.float64)
+    flat = values.ndim == 1
+    values = values.reshape(len(frames), -1)
+    if frames.size == 0:
+        return frames, values.reshape((0,) if flat else (0, values.shape[1]))
+    eps = 1e-6                         # float32 keys: 12.000001 is frame 12
+    whole = np.arange(np.ceil(frames[0] - eps), np.floor(frames[-1] + eps) + 1.0)
+    left = np.clip(np.searchsorted(frames, whole + eps, side="right") - 1, 0, len(frames) - 1)
+    right = np.minimum(left + 1, len(frames) - 1)
+    span = frames[right] - frames[left]
+    alpha = np.where(span > 0, (whole - frames[left]) / np.where(span > 0, span, 1.0), 0.0)
+    on_sample = np.abs(whole - frames[left]) <= eps
+    a = alpha[:, None]
+    out = (1.0 - a) * values[left] + a * values[right]
+    out[on_sample] = values[left[on_sample]]
+    return whole, out.ravel() if flat else out
+
+
+def reduce_keys(frames, values, tolerance: float) -> np.ndarray:
+    """Which keys to keep (bool mask) so that linear interpolation between the kept keys
+    reproduces every dropped key within ``tolerance`` (in the value's unit): a
+    Ramer–Douglas–Peucker pass with the error measured along the value axis, not perpendicular
+    to the chord (frames and weights have no common unit). First and last keys are always kept.
+
+    Hand-written: SciPy and OpenCV have no such pass for functions of time (``cv2.approxPolyDP``
+    measures perpendicular distance in the plane), and this is a few lines of NumPy.
+
+    >>> reduce_keys(np.arange(5.0), np.array([0.0, 0.1, 0.2, 0.3, 1.0]), 0.01).tolist()
+    [True, False, False, True, True]
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    values = np.asarray(values, dtype=np.float64).ravel()
+    keep = np.zeros(frames.size, dtype=bool)
+    if frames.size <= 2 or not tolerance > 0:
+        keep[:] = True
+        return keep
+    keep[0] = keep[-1] = True
+    stack = [(0, frames.size - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        t = (frames[i + 1:j] - frames[i]) / (frames[j] - frames[i])
+        err = np.abs(values[i + 1:j] - (values[i] + t * (values[j] - values[i])))
+        k = int(np.argmax(err))
+        if err[k] > tolerance:
+            m = i + 1 + k
+            keep[m] = True
+            stack += [(i, m), (m, j)]
+    return keep
+
+
 # ------------------------------------------------------------------------------- actions
 def new_action(name: str, replace: bool = False) -> bpy.types.Action:
     """A fresh Action called ``name``.
@@ -151,38 +220,56 @@ CHANNEL_GROUP = "FaceCap Channels"
 
 def bake_shape_keys(key: bpy.types.Key, names: Sequence[str], weights, frames, action_name: str,
                     replace: bool = False, interpolation: str = "LINEAR",
-                    skip_nan: bool = True, channels: dict | None = None) -> bpy.types.Action:
+                    skip_nan: bool = True, channels: dict | None = None,
+                    tolerance: float = 0.0) -> bpy.types.Action:
     """Key ``weights`` (T, N) onto shape keys ``names`` of ``key`` at scene ``frames`` (T,).
 
     Creates a new Action (slot named after the take on 4.4+) and assigns it to the Key
     datablock; the previously assigned Action is kept (fake user). Frames whose weights are
     NaN (lost tracking) are skipped per channel when ``skip_nan``. ``channels`` (name → (T,)
     values) are keyed too, as custom properties of ``key`` (created at 0 when missing).
+    ``tolerance`` > 0 drops the keys linear interpolation reproduces within it (:func:`reduce_keys`).
     """
+    action = new_action(action_name, replace=replace)
+    container, slot = compat.fcurve_container(action, "KEY", action_name)
+    write_columns(container, key, names, weights, frames, channels, interpolation, skip_nan, tolerance)
+    assign_action(key, action, slot)
+    return action
+
+
+def write_columns(container, id_data, names: Sequence[str], weights, frames, channels: dict | None,
+                  interpolation: str = "LINEAR", skip_nan: bool = True, tolerance: float = 0.0,
+                  shape_keys: bool = True) -> None:
+    """The F-curves of :func:`bake_shape_keys` in ``container``: ``names`` as shape keys of
+    ``id_data`` (a Key; ``shape_keys=False``: as its custom properties) and ``channels`` as its
+    custom properties."""
     frames, weights = _check(frames, weights, len(names))
-    missing = [n for n in names if n not in key.key_blocks]
-    if missing:
-        raise ValueError(f"shape keys {missing} not found on {key.name}")
-    columns = [(shape_key_path(n), weights[:, j], "Shape Keys") for j, n in enumerate(names)]
+    if shape_keys:
+        missing = [n for n in names if n not in id_data.key_blocks]
+        if missing:
+            raise ValueError(f"shape keys {missing} not found on {id_data.name}")
+        columns = [(shape_key_path(n), weights[:, j], "Shape Keys") for j, n in enumerate(names)]
+    else:
+        columns = []
+        channels = {**{n: weights[:, j] for j, n in enumerate(names)}, **(channels or {})}
     for name, values in (channels or {}).items():
         values = np.asarray(values, dtype=np.float64).ravel()
         if values.shape != frames.shape:
             raise ValueError(f"channel {name!r} has {values.size} values for {frames.size} frames")
-        if name not in key.keys():
-            key[name] = 0.0
+        if name not in id_data.keys():
+            id_data[name] = 0.0
         columns.append((property_path(name), values, CHANNEL_GROUP))
-    action = new_action(action_name, replace=replace)
-    container, slot = compat.fcurve_container(action, "KEY", action_name)
     template = None                    # the first curve keyed on every frame (copied for the rest)
     for path, col, group in columns:
         complete = not (skip_nan and np.isnan(col).any())
-        keep = slice(None) if complete else ~np.isnan(col)
+        keep = np.ones(frames.size, bool) if complete else ~np.isnan(col)
+        if tolerance > 0:              # each curve keeps its own keys: nothing to copy
+            keep[keep] = reduce_keys(frames[keep], col[keep], tolerance)
+            complete = False
         fc = write_fcurve(container, path, frames[keep], col[keep], group=group,
                           interpolation=interpolation, template=template if complete else None)
         if complete and template is None:
             template = fc
-    assign_action(key, action, slot)
-    return action
 
 
 def bake_transform(obj: bpy.types.ID, frames, locations=None, quaternions=None, action_name: str = "",

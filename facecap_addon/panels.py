@@ -218,6 +218,8 @@ def draw_solve(layout, context):
         row.label(text=warning, icon="ERROR")
     draw_options(layout, s, "solve")
     layout.prop(s, "interpolation")
+    layout.prop(s, "key_timing")
+    layout.prop(s, "key_tolerance")
     layout.prop(s, "replace_action")
     layout.prop(s, "head_pose")
     if s.head_pose != "NONE":
@@ -232,6 +234,11 @@ def draw_solve(layout, context):
         layout.label(text=s.status)
     if s.last_error_px >= 0:
         layout.label(text=f"Mean reprojection error {s.last_error_px:.2f} px, {s.last_lost} lost frames")
+    box = layout.box()
+    box.label(text="Drive other rigs (bones, meshes) by name")
+    box.prop(s, "key_controls")
+    box.prop(s, "driven_object")
+    box.operator("facecap.add_drivers", icon="DRIVER")
 
 
 def draw_quality(layout, context):

@@ -69,6 +69,10 @@ def _is_mesh(_self, obj) -> bool:
     return obj.type == "MESH"
 
 
+def _has_shape_keys(_self, obj) -> bool:
+    return obj.type == "MESH" and obj.data.shape_keys is not None
+
+
 def _is_camera(_self, obj) -> bool:
     return obj.type == "CAMERA"
 
@@ -225,6 +229,24 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("LINEAR", "Linear", "Straight lines between keys (fastest to write)"),
         ("BEZIER", "Bezier", "Smooth curves with automatic handles"),
         ("CONSTANT", "Constant", "Hold each key until the next")])
+    key_timing: EnumProperty(name="Keys On", default="TRUE_TIME",
+                             description="Where the keys go when the take's frame rate differs from "
+                                         "the scene's", items=[
+        ("TRUE_TIME", "Video Frame Times", "A key at each video frame's true time (between scene "
+                                           "frames when the rates differ)"),
+        ("SCENE_FRAMES", "Scene Frames", "A key on every whole scene frame, interpolated from the "
+                                         "video frames around it")])
+    key_tolerance: FloatProperty(
+        name="Key Reduction", default=0.0, min=0.0, soft_max=0.05, precision=4,
+        description="Drop keys that the straight line between their neighbours reproduces within "
+                    "this weight (0: keep every key)")
+    key_controls: BoolProperty(
+        name="Key Control Properties", default=False,
+        description="Also key the weights as ARKit-named custom properties of the 'FaceCap Controls' "
+                    "empty, for drivers (bones of a face rig, other meshes)")
+    driven_object: PointerProperty(
+        type=bpy.types.Object, name="Drive", poll=_has_shape_keys,
+        description="Another mesh whose shape keys should follow the control properties by name")
     head_pose: EnumProperty(name="Head Pose", default="NONE",
                             description="Also key the solved head pose", items=[
         ("NONE", "None", "Only shape keys"),

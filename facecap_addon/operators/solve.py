@@ -13,6 +13,7 @@ from solver.take import TakeSource, build_prior
 
 from .. import scene_io
 from ..bake import bake_result
+from ..controls import CONTROLS_NAME
 from ..settings import capture_settings
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_all, rig_object, why_busy,
                      why_no_clip, why_no_landmark_vertices)
@@ -62,12 +63,14 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)
     replace, interp, head = s.replace_action, s.interpolation, s.head_pose
+    timing, tolerance, controls = s.key_timing, s.key_tolerance, s.key_controls
 
     def finish(result):
         cam_obj = None
         if head != "NONE":
             cam_obj = scene_io.setup_blender_camera(scene, camera, movie)
-        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie)
+        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie,
+                          timing, tolerance, CONTROLS_NAME if controls else None)
         report = write_quality_beside_blend(result, out["action"].name)
         err = result.mean_reprojection_px
         s.last_error_px = err if np.isfinite(err) else -1.0

@@ -262,3 +262,31 @@ def test_fit_actor_conflicting_flags_is_one_error_line(performer_case):
              "--out", str(c["tmp"] / "x.blend"))
     assert r.returncode == 2 and "cannot go with --actor-calibration online" in r.stderr, r.stderr
     assert not (c["tmp"] / "x.blend").exists()
+
+
+def test_frame_range_scene_frames_reduction_and_controls(case):
+    """Issue 17: ``--start/--end`` solve part of the take at its true times, ``--keys-on-scene-frames``
+    keys whole 24 fps scene frames, ``--reduce-keys`` drops keys, ``--controls`` keys the control
+    properties; a range outside the take is one error line."""
+    out = case["tmp"] / "range.blend"
+    (va, la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object",
+             "FaceA", "--start", "2", "--end", "6", "--keys-on-scene-frames", "--reduce-keys", "0.001",
+             "--controls", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "baked 5 frames" in r.stdout
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    from facecap_addon import keyframes
+
+    frames, values = keyframes.read_shape_key_curves(bpy.data.actions["a"])["jawOpen"]
+    true_frames = 1 + np.arange(2, 7) / FPS * 24
+    assert np.all(frames == np.round(frames))                          # whole scene frames
+    assert frames[0] >= np.ceil(true_frames[0]) and frames[-1] <= np.floor(true_frames[-1])
+    ctrl = bpy.data.objects["FaceCap Controls"]
+    props = keyframes.read_fcurves(ctrl.animation_data.action, ctrl)[1]
+    assert "jawOpen" in props and "eyeBlinkLeft" in props            # eyeBlink_L in ARKit spelling
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object",
+             "FaceA", "--start", "50", "--out", str(case["tmp"] / "bad.blend"))
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "outside the take (frames 0–7)" in err[0], r.stderr
