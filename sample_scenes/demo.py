@@ -12,9 +12,11 @@
    Clip, trains the 3D prior from a synthetic Live Link CSV of the rig's procedural animation,
    detects the 68 landmarks into the clip's tracks, solves, and bakes shape-key keyframes (and the
    head pose) into new Actions;
-4. writes ``demo.blend`` and ``contact_sheet.png`` (the solved mesh, projected with the solved pose
-   and camera, drawn over video frames: green = detected landmarks, red = the rig's landmark vertices)
-   and prints how close the solved weights are to the true ones.
+4. writes ``demo.blend`` and ``contact_sheet.png`` (the solved face, projected with the solved pose
+   and camera, drawn over video frames as feature lines: cyan = the mesh's outline, red = the
+   solved landmark contours, green = the detected landmarks; each cell prints the strongest solved
+   weights and, for the synthetic take, the true ones beside them) and prints how close the solved
+   weights are to the true ones.
 
 With ``../shared/data`` present, ``--rig ict`` does the same for ICT-FaceKit on
 ``videos/single_face.mp4`` (prior trained on the two Live Link Face ROM takes):
@@ -278,7 +280,7 @@ def run_demo(out: Path, rig_kind: str = "sample", video: Path | None = None,
     save_blend(blend)
     log(f"wrote {blend} (Action '{action.name}', {len(key_names)} shape keys × {result.n_frames} frames)")
     sheet = out / "contact_sheet.png"
-    write_solve_sheet(sheet, Path(video), rig_solved, result, baked, title=title)
+    write_solve_sheet(sheet, Path(video), rig_solved, result, baked, title=title, truth=truth)
     log(f"wrote {sheet}")
 
     err = result.reprojection_error_px

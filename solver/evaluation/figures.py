@@ -126,24 +126,74 @@ def front_facing_edges(rig, verts_cam: np.ndarray, edges: np.ndarray) -> np.ndar
     return edges[keep[edges[:, 0]] & keep[edges[:, 1]]]
 
 
-def render_overlay(image, rig, weights, rvec, tvec, camera, detected=None, edges=None, caption=""):
-    """The solved mesh (wireframe), detected (green) and rig (red) landmarks drawn over a frame."""
+def outline_edges(rig, verts_cam: np.ndarray) -> np.ndarray:
+    """The mesh's feature lines as seen from the camera: its silhouette (edges between a polygon
+    facing the camera and one facing away) and the open borders of the facing part (eyes, mouth,
+    the face mask's rim). Hidden lines are not removed (no depth test)."""
+    fi, fo = rig.face_indices, rig.face_offsets
+    if fi.size == 0:
+        return np.zeros((0, 2), np.int64)
+    a, b, c = verts_cam[fi[fo[:-1]]], verts_cam[fi[fo[:-1] + 1]], verts_cam[fi[fo[:-1] + 2]]
+    facing = (np.cross(b - a, c - a) * a).sum(1) < 0       # camera at the origin looking down +z
+    directed = polygon_edges(fi, fo)
+    edge_facing = np.repeat(facing, np.diff(fo))
+    edges, inverse = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    front = np.bincount(inverse, weights=edge_facing, minlength=len(edges))
+    total = np.bincount(inverse, minlength=len(edges))
+    silhouette = (front > 0) & (front < total)
+    border = (total == 1) & (front == 1)
+    return edges[silhouette | border]
+
+
+def _polyline(img, points: np.ndarray, closed: bool, colour, thickness: int = 1) -> None:
+    q = np.round(np.asarray(points, np.float64) * 4).astype(np.int32)   # 2 fractional bits
+    cv2.polylines(img, [q], closed, colour, thickness, cv2.LINE_AA, 2)
+
+
+def landmark_contours(img, points: np.ndarray, colour, thickness: int = 1) -> None:
+    """The 68 points as the face's feature lines (jaw, brows, nose, eyes, lips: :data:`GROUPS`)."""
+    for first, last, closed, _ in GROUPS:
+        _polyline(img, points[first:last + 1], closed, colour, thickness)
+
+
+#: How :func:`render_overlay` draws the solved mesh.
+MESH_STYLES = ("outline", "wireframe", "none")
+
+
+def render_overlay(image, rig, weights, rvec, tvec, camera, detected=None, edges=None, caption="",
+                   mesh: str = "outline"):
+    """The solved face drawn over a frame: with ``mesh="outline"`` (default) the mesh's silhouette
+    and open borders (:func:`outline_edges`, cyan) and the solved landmark contours (red lines:
+    jaw, brows, eyes, nose, lips), so the face stays visible; ``"wireframe"`` every facing edge,
+    faint. Detected landmarks are green dots (their contours faint green)."""
+    if mesh not in MESH_STYLES:
+        raise ValueError(f"mesh must be one of {MESH_STYLES}, got {mesh!r}")
     img = image.copy()
+    if detected is not None and np.isfinite(detected).all():
+        layer = img.copy()
+        landmark_contours(layer, detected, (0, 255, 0))
+        img = cv2.addWeighted(layer, 0.5, img, 0.5, 0)
     if rvec is not None and np.isfinite(rvec).all() and np.isfinite(weights).all():
         verts = rig.shape(weights)
         R, _ = cv2.Rodrigues(np.asarray(rvec, np.float64))
         cam = verts @ R.T + np.asarray(tvec, np.float64)
-        edges = mesh_edges(rig) if edges is None else edges
-        vis = front_facing_edges(rig, cam, edges)
         uv, _ = cv2.projectPoints(verts, np.asarray(rvec, np.float64), np.asarray(tvec, np.float64),
                                   camera.K, np.asarray(getattr(camera, "dist", np.zeros(5)), np.float64))
         uv = uv.reshape(-1, 2)
-        layer = img.copy()
-        lines = np.round(uv[vis] * 4).astype(np.int32)           # 2 fractional bits
-        cv2.polylines(layer, list(lines), False, (255, 220, 0), 1, cv2.LINE_AA, 2)
-        img = cv2.addWeighted(layer, 0.4, img, 0.6, 0)
-        for p in uv[rig.landmark_vertices]:
-            cv2.circle(img, tuple(np.round(p).astype(int)), 2, (0, 0, 255), -1, cv2.LINE_AA)
+        if mesh == "wireframe":
+            edges = mesh_edges(rig) if edges is None else edges
+            layer = img.copy()
+            lines = np.round(uv[front_facing_edges(rig, cam, edges)] * 4).astype(np.int32)
+            cv2.polylines(layer, list(lines), False, (255, 220, 0), 1, cv2.LINE_AA, 2)
+            img = cv2.addWeighted(layer, 0.4, img, 0.6, 0)
+        elif mesh == "outline":
+            lines = np.round(uv[outline_edges(rig, cam)] * 4).astype(np.int32)
+            cv2.polylines(img, list(lines), False, (255, 220, 0), 1, cv2.LINE_AA, 2)
+        solved = uv[rig.landmark_vertices]
+        landmark_contours(img, solved, (0, 0, 255))
+        for p in solved:
+            cv2.circle(img, tuple(np.round(p).astype(int)), 1, (0, 0, 255), -1, cv2.LINE_AA)
     if detected is not None and np.isfinite(detected).all():
         for p in detected:
             cv2.circle(img, tuple(np.round(p).astype(int)), 2, (0, 255, 0), -1, cv2.LINE_AA)
@@ -168,34 +218,57 @@ def face_crop(result, shape) -> tuple[int, int, int]:
     return x0, y0, side
 
 
+def cell_caption(frame: int, lost: bool, err: float, names, solved: np.ndarray,
+                 truth: np.ndarray | None = None, n_top: int = 3) -> list[str]:
+    """A contact-sheet cell's caption lines: frame, reprojection, the strongest solved shapes and,
+    when the truth is known, the true weight beside each (``jawOpen .52 (true .55)``).
+
+    >>> cell_caption(7, False, 1.23, ["jawOpen", "eyeBlinkLeft"], np.array([0.5, 0.1]), np.array([0.55, 0.0]))
+    ['#7  1.2px', 'jawOpen .50 (true .55)  eyeBlinkLeft .10 (true .00)']
+    """
+    if lost:
+        return [f"#{frame}  LOST"]
+    order = np.argsort(-np.nan_to_num(np.asarray(solved, np.float64), nan=-1.0), kind="stable")[:n_top]
+
+    def w(x: float) -> str:
+        return f"{x:.2f}".replace("0.", ".", 1) if 0 <= x < 1 else f"{x:.2f}"
+    parts = [f"{names[k]} {w(solved[k])}" + (f" (true {w(truth[k])})" if truth is not None else "")
+             for k in order]
+    if truth is None:
+        return [f"#{frame}  {err:.1f}px  " + "  ".join(parts)]
+    return [f"#{frame}  {err:.1f}px", "  ".join(parts)]
+
+
 def write_solve_sheet(path: Path, video: Path, rig, result, weights, n_cells: int = 12,
-                        columns: int = 4, cell_width: int = 360, title: str = "") -> list[int]:
+                      columns: int = 4, cell_width: int = 360, title: str = "",
+                      truth: np.ndarray | None = None, mesh: str = "outline") -> list[int]:
     """A contact sheet of a solve: :func:`render_overlay` on evenly spaced frames of ``video``, cropped
-    to the face, tiled into one PNG (atomically); returns the frame indices drawn."""
+    to the face, tiled into one PNG (atomically); returns the frame indices drawn. ``truth``
+    (T, N) true weights in the result's shape order, when known: printed beside the solved ones."""
     n = result.n_frames
     picks = np.unique(np.linspace(0, n - 1, min(n_cells, n)).round().astype(int))
     wanted = {int(result.frames[i]): i for i in picks}
-    edges = mesh_edges(rig)
+    edges = mesh_edges(rig) if mesh == "wireframe" else None
     cells, crop = [], None
     for frame in open_video(video).frames():
         i = wanted.get(frame.index)
         if i is None:
             continue
         lost = bool(result.lost[i])
-        err = result.reprojection_error_px[i]
-        top = sorted(((weights[i, k], name) for k, name in enumerate(result.names)), reverse=True)[:2]
-        caption = f"#{frame.index}  " + ("LOST" if lost else
-                                        f"{err:.1f}px  " + "  ".join(f"{nm} {w:.2f}" for w, nm in top))
+        lines = cell_caption(frame.index, lost, result.reprojection_error_px[i], result.names, weights[i],
+                             None if truth is None else truth[i], n_top=2)
         det = result.landmarks[i] if result.landmarks is not None else None
         img = render_overlay(frame.image, rig, weights[i], None if lost else result.rvecs[i],
-                             None if lost else result.tvecs[i], result.camera, det, edges)
+                             None if lost else result.tvecs[i], result.camera, det, edges, mesh=mesh)
         if crop is None:
             crop = face_crop(result, img.shape)
         x0, y0, side = crop
         img = img[y0:y0 + side, x0:x0 + side]
         cell = cv2.resize(img, (cell_width, cell_width), interpolation=cv2.INTER_AREA)
-        cv2.rectangle(cell, (0, 0), (cell_width, 20), (0, 0, 0), -1)
-        cv2.putText(cell, caption, (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.rectangle(cell, (0, 0), (cell_width, 6 + 14 * len(lines)), (0, 0, 0), -1)
+        for k, line in enumerate(lines):
+            cv2.putText(cell, line, (5, 14 + 14 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (255, 255, 255), 1,
+                        cv2.LINE_AA)
         cells.append(cell)
         if len(cells) == len(picks):
             break
