@@ -95,7 +95,7 @@ class TakeSource:
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
         count = int(reader.frame_count)
-        return cls(iter_video_landmarks(path, detector=detector, aam=aam), count,
+        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks), count,
                    (int(reader.width), int(reader.height)), float(reader.fps), str(path),
                    (0, count - 1) if count > 0 else None)
 
@@ -124,6 +124,8 @@ class TakeSource:
         if first is not None:
             lo = max(lo, first)
         frames = self.frames
+        if isinstance(frames, _VideoFrames):   # a video detects nothing outside the range
+            frames.start, frames.end = lo, hi
 
         def gen() -> Iterator[LandmarkFrame]:
             for row in frames:
@@ -135,6 +137,20 @@ class TakeSource:
         total = (hi - lo + 1) if hi is not None else 0
         return TakeSource(gen(), total, self.image_size, self.fps, self.label,
                           (lo, hi) if hi is not None else None)
+
+
+class _VideoFrames:
+    """A video's landmark frames, detected when iterated; frames before ``start`` are decoded
+    but not detected, nothing after ``end`` is decoded (:meth:`TakeSource.restricted` sets them)."""
+
+    def __init__(self, path, detector, aam, iterate) -> None:
+        self.path, self.detector, self.aam, self._iterate = path, detector, aam, iterate
+        self.start: int | None = None
+        self.end: int | None = None
+
+    def __iter__(self) -> Iterator[LandmarkFrame]:
+        limit = None if self.end is None else self.end + 1
+        return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit)
 
 
 def describe_range(start: int | None, end: int | None) -> str:
@@ -152,11 +168,13 @@ def open_video_checked(path):
     return reader
 
 
-def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
-    """Detect landmarks on every frame, as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
+def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
+                 start: int | None = None, end: int | None = None):
+    """Detect landmarks on every frame (or frames ``start``–``end``, inclusive), as steps →
+    :class:`~solver.landmarks.io.LandmarkTrack`."""
     from .landmarks.io import LandmarkTrack
 
-    take = TakeSource.from_video(video_path, detector, aam)
+    take = TakeSource.from_video(video_path, detector, aam).restricted(start, end)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -165,6 +183,9 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
         if (i + 1) % chunk == 0:
             yield Progress(i + 1, max(take.total, i + 1), f"detecting frame {f}")
     if not frames:
+        if start is not None or end is not None:
+            raise FacecapError(f"{video_path}: no frame of the video is in the frame range "
+                               f"{describe_range(start, end)}")
         raise InputFileError(f"{video_path}: no frames decoded")
     w, h = take.image_size
     return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path))

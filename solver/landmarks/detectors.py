@@ -198,6 +198,7 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
                          aam=None, *, fps: float | None = None, limit: int | None = None,
                          threads: int | None = None, detector_options: dict | None = None,
                          landmarks_path: str | os.PathLike | None = None,
+                         start: int | None = None,
                          ) -> Iterator[tuple[int, float, np.ndarray | None]]:
     """Yield ``(frame_index, time_s, points (68, 2) | None)`` for every frame (raw, unsmoothed).
 
@@ -210,6 +211,7 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
         limit: stop after this many frames.
         threads: FFmpeg decoding threads.
         detector_options: keyword arguments for the source (e.g. ``{"cnn_fallback": False}``).
+        start: frames before this index are decoded but not detected nor yielded (a frame range).
     """
     from .video import open_video
 
@@ -221,6 +223,8 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
     reader = open_video(video_path, fps=fps, threads=threads)
     try:
         for frame in reader.frames(limit=limit):
+            if start is not None and frame.index < start:
+                continue
             points = source.process(frame.image, frame.index)
             if points is not None and refiner is not None:
                 points = np.asarray(refiner.refine(frame.image, points), dtype=np.float64)

@@ -290,3 +290,12 @@ def test_frame_range_scene_frames_reduction_and_controls(case):
     assert r.returncode == 2
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "outside the take (frames 0–7)" in err[0], r.stderr
+
+
+def test_frame_range_detects_only_those_frames(case):
+    """Without landmark files the batch detects only the frames of ``--start/--end``."""
+    (va, _la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--rig-object", "FaceA", "--start", "2",
+             "--end", "4", "--no-clips", "--out", str(case["tmp"] / "range_detect.blend"))
+    assert r.returncode == 0, r.stderr
+    assert f"{va.name}: 3 frames, face found on 0" in r.stdout       # a gradient video: no face

@@ -74,3 +74,27 @@ def test_reading_stops_after_the_range():
     take = TakeSource(frames(), 100, (640, 480), 30.0, "v", (0, 99)).restricted(2, 4)
     assert [f for f, _, _ in take.frames] == [2, 3, 4]
     assert read == [0, 1, 2, 3, 4, 5]
+
+
+def test_a_video_take_detects_only_the_frames_of_the_range(tmp_path):
+    """Frames before the range are decoded but not detected; nothing after it is decoded."""
+    import cv2
+
+    from solver.landmarks.source import LandmarkSource
+
+    path = tmp_path / "v.mp4"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (64, 48))
+    for i in range(12):
+        writer.write(np.full((48, 64, 3), 20 * i % 256, np.uint8))
+    writer.release()
+
+    class Counting(LandmarkSource):
+        seen: list = []
+
+        def process(self, image, index=0):
+            self.seen.append(index)
+            return None
+    source = Counting()
+    take = TakeSource.from_video(path, detector=source).restricted(3, 5)
+    assert [f for f, _, _ in take.frames] == [3, 4, 5]
+    assert source.seen == [3, 4, 5]
