@@ -206,5 +206,51 @@ def test_a_stale_command_is_found(text, message):
 def test_current_commands_pass():
     padding = "```\n" + "python -m solver solve --rig R\n" * 21 + "```\n"
     text = padding + ("```\npython -m solver solve --rig R --landmark-vertices L --no-smooth-pose --start 3\n"
-                      "python3 tools/test_matrix.py\n```\n`--jaw-mode` and `benchmarks/bench_online.py --compare-scipy`")
+                      "python3 tools/test_matrix.py\n```\n"
+                      "`--jaw-mode` and `benchmarks/bench_online.py --compare-scipy`")
     assert readme_problems(text) == []
+
+
+# ---------------------------------------------------------------------------------- tools/make_docs.py
+def _make_docs():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "tools" / "make_docs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_readme_marker_block_has_a_make_docs_entry_and_back():
+    md = _make_docs()
+    names = md.marker_names(README.read_text(encoding="utf-8"))
+    assert sorted(names) == sorted(md.ENTRIES)
+
+
+def test_make_docs_rewrites_only_inside_the_markers():
+    md = _make_docs()
+    text = ("intro 1.0 MB\n<!-- make_docs:a -->\nold picture\n<!-- /make_docs:a -->\n"
+            "size <!-- make_docs:b -->103.7 MB<!-- /make_docs:b --> here 2.0 MB\n")
+    new = md.rewrite(text, {"a": "new picture", "b": "108.1 MB"})
+    assert new == ("intro 1.0 MB\n<!-- make_docs:a -->\nnew picture\n<!-- /make_docs:a -->\n"
+                   "size <!-- make_docs:b -->108.1 MB<!-- /make_docs:b --> here 2.0 MB\n")
+    assert md.rewrite(new, {"a": "new picture", "b": "108.1 MB"}) == new       # stable
+    assert md.rewrite(text, {"a": "x"}).count("103.7 MB") == 1                   # b untouched
+
+
+@pytest.mark.parametrize("text, message", [
+    ("<!-- make_docs:a -->x", "never closed"),
+    ("x<!-- /make_docs:a -->", "closes nothing"),
+    ("<!-- make_docs:a --><!-- make_docs:b --><!-- /make_docs:b --><!-- /make_docs:a -->", "opens inside"),
+    ("<!-- make_docs:a -->1<!-- /make_docs:a --><!-- make_docs:a -->2<!-- /make_docs:a -->", "used twice"),
+])
+def test_make_docs_refuses_broken_markers(text, message):
+    md = _make_docs()
+    with pytest.raises(md.MarkerError, match=message):
+        md.rewrite(text, {})
+
+
+def test_make_docs_refuses_an_entry_without_a_block():
+    md = _make_docs()
+    with pytest.raises(md.MarkerError, match="no marker block"):
+        md.rewrite("plain text", {"a": "x"})
