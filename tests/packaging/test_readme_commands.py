@@ -215,8 +215,13 @@ def test_current_commands_pass():
 def _make_docs():
     import importlib.util
 
+    import sys
+
+    if "make_docs" in sys.modules:
+        return sys.modules["make_docs"]
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "tools" / "make_docs.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules["make_docs"] = module          # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
