@@ -14,7 +14,10 @@ from solver.retarget.livelink import read_livelink_csv
 from solver.session import CaptureSession
 from solver.settings import CaptureSettings
 from solver.take import TakeSource
-from tests.solver.test_solve_cli import run_error, setup, solve_args  # noqa: F401 (setup: fixture)
+from tests.solver import test_solve_cli
+from tests.solver.test_solve_cli import run_error, solve_args
+
+setup = test_solve_cli.setup        # the solve tests' fixture: a small rig, camera and landmark file
 
 
 def test_the_range_solves_only_those_frames_at_their_true_times(setup, capsys):
