@@ -181,10 +181,11 @@ class CaptureSettings(TrackerSettings):
         frames with a face; some head rotation in them makes the face's depth observable).
     frame_start : int or None, default None
         First video frame to solve, counted from 0 as in the ``frame`` column of landmark and
-        weights files (empty: the take's first). The solved frames keep their true times, so their
-        keys land where the whole take's would.
+        weights files (not given, or −1 in Blender: the take's first). The solved frames keep their
+        true times, so their keys land where the whole take's would.
     frame_end : int or None, default None
-        Last video frame to solve, inclusive, counted from 0 (empty: the take's last).
+        Last video frame to solve, inclusive, counted from 0 (not given, or −1 in Blender: the
+        take's last).
     """
 
     jaw_mode: str = "contour"
