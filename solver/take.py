@@ -42,10 +42,23 @@ def estimate_fps(times: np.ndarray) -> float | None:
 class TakeSource:
     """The landmark frames of one take, as the session consumes them.
 
-    ``frames`` yields ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker
-    smooths them); ``total`` is the frame count (an estimate for some videos; 0 = unknown);
-    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages;
-    ``span`` the first and last frame numbers when known (a video: 0 and its frame count − 1).
+    Build one with :meth:`from_track`, :meth:`from_arrays` or :meth:`from_video`.
+
+    Parameters
+    ----------
+    frames : iterable of (int, float, ndarray or None)
+        ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker smooths them).
+    total : int
+        The frame count (an estimate for some videos; 0 = unknown).
+    image_size : (int, int), optional
+        ``(width, height)`` when known.
+    fps : float, optional
+        The take's frame rate when known.
+    label : str
+        Names the take in messages.
+    span : (int, int), optional
+        The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
+        range is checked against it (:meth:`restricted`).
     """
 
     frames: Iterable[LandmarkFrame]
