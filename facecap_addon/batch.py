@@ -22,10 +22,7 @@ needed; Action ``<take>_<OBJ>``); ``--fit-actor`` first fits the performer's fac
 ``<rig> <take> Actor``, the rig itself untouched; ``--apply-mapping JSON|PRESET …`` (one for all or one per
 ``--apply-to`` object) sets their retarget rules first. ``--export-llf DIR`` also writes every
 solved take as a Live Link Face CSV, ``DIR/<take>_<rig>.csv`` (from its Action, as the panel's
-Export does; atomic). ``--start``/``--end`` solve only those video frames (counted from 0);
-``--keys-on-scene-frames`` keys whole scene frames (interpolated) instead of each video frame's true
-time, ``--reduce-keys TOL`` drops keys linear interpolation reproduces within TOL, ``--controls`` also
-keys the weights as ARKit-named properties of a "FaceCap Controls" empty that drivers can read. Each video is also loaded as a Movie Clip with the 68 landmark
+Export does; atomic). Each video is also loaded as a Movie Clip with the 68 landmark
 tracks. ``--camera``, ``--aam``, ``--prior`` and ``--landmarks`` pass through to the solver, and
 every capture setting has a flag (the same table as ``python -m solver solve``: ``--detector``,
 ``--jaw-mode``, ``--prior-scale``, … see ``--help``); each take runs through the one capture session
@@ -35,6 +32,12 @@ be: the output path (writable, not an input), the .blend, landmark files against
 length, rate). Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
 warning: …`` lines. The output .blend is written to a temporary file beside it and renamed into
 place; Ctrl-C or SIGTERM leave no temporary file and the old output intact (exit 130 / 143).
+
+``--start``/``--end`` solve (and detect) only those video frames (counted from 0), at their true
+times; ``--keys-on-scene-frames`` keys whole scene frames (interpolated) instead of each video
+frame's true time, ``--reduce-keys TOL`` drops keys linear interpolation reproduces within TOL, and
+``--controls`` also keys the weights as ARKit-named properties of a "FaceCap Controls" empty that
+drivers can read.
 """
 
 from __future__ import annotations

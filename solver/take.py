@@ -56,9 +56,6 @@ class TakeSource:
         The take's frame rate when known.
     label : str
         Names the take in messages.
-    span : (int, int), optional
-        The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
-        range is checked against it (:meth:`restricted`).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -66,6 +63,8 @@ class TakeSource:
     image_size: tuple[int, int] | None = None
     fps: float | None = None
     label: str = "take"
+    #: The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
+    #: range is checked against it (:meth:`restricted`).
     span: tuple[int, int] | None = None
 
     @classmethod
