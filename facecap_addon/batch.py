@@ -33,6 +33,12 @@ be: the output path (writable, not an input), the .blend, landmark files against
 length, rate). Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
 warning: …`` lines. The output .blend is written to a temporary file beside it and renamed into
 place; Ctrl-C or SIGTERM leave no temporary file and the old output intact (exit 130 / 143).
+
+``--start``/``--end`` solve (and detect) only those video frames (counted from 0), at their true
+times; ``--keys-on-scene-frames`` keys whole scene frames (interpolated) instead of each video
+frame's true time, ``--reduce-keys TOL`` drops keys linear interpolation reproduces within TOL, and
+``--controls`` also keys the weights as ARKit-named properties of a "FaceCap Controls" empty that
+drivers can read.
 """
 
 from __future__ import annotations
@@ -70,6 +76,7 @@ from solver.validate import check_track_for_video  # noqa: E402
 
 from . import livelink_io, retarget_io, rig_io, scene_io  # noqa: E402
 from .bake import bake_result  # noqa: E402
+from .controls import CONTROLS_NAME  # noqa: E402
 
 
 class BatchError(FacecapError):
@@ -100,6 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="overwrite existing Actions of the same name (default: keep them)")
     ap.add_argument("--head-pose", choices=["none", "object", "camera"], default="none",
                     help="also key the head pose on the rig object or on the camera")
+    ap.add_argument("--keys-on-scene-frames", action="store_true",
+                    help="key every whole scene frame, interpolated from the solve (default: a key at "
+                         "each video frame's true time, between scene frames when the rates differ)")
+    ap.add_argument("--reduce-keys", type=float, default=0.0, metavar="TOL",
+                    help="drop keys that linear interpolation between the kept ones reproduces within "
+                         "TOL (a weight, e.g. 0.005; default 0: keep every key)")
+    ap.add_argument("--controls", action="store_true",
+                    help="also key the weights as ARKit-named custom properties of an empty 'FaceCap "
+                         "Controls' ('FaceCap Controls <rig>' with several rigs) for drivers")
     ap.add_argument("--match-scene", action="store_true",
                     help="set the scene frame rate and range from the first video (a new scene, "
                          "made when no --blend is given, always takes them)")
@@ -162,6 +178,8 @@ def _check_args(args) -> None:
     if args.apply_mapping and len(args.apply_mapping) not in (1, len(args.apply_to)):
         raise BatchError(f"--apply-mapping needs one mapping or one per --apply-to object "
                          f"({len(args.apply_to)}), got {len(args.apply_mapping)}")
+    if not args.reduce_keys >= 0:
+        raise BatchError(f"--reduce-keys needs a tolerance ≥ 0 (a weight, e.g. 0.005), got {args.reduce_keys}")
     if args.export_llf and Path(args.export_llf).exists() and not Path(args.export_llf).is_dir():
         raise BatchError(f"{args.export_llf}: --export-llf needs a folder, this is a file")
     if args.blend:
@@ -269,7 +287,9 @@ def _landmarks_for(args, i: int, video: str, settings):
                               reader.fps if reader.is_video else None, not reader.is_video, args.landmarks[i], video)
         log(f"{Path(video).name}: {len(track)} landmark frames from {args.landmarks[i]}")
         return track
-    track = run_steps(detect_steps(video, settings.detector, args.aam),
+    # only the frames to solve are detected (--start/--end)
+    steps = detect_steps(video, settings.detector, args.aam, 1, settings.frame_start, settings.frame_end)
+    track = run_steps(steps,
                       _progress_logger(f"{Path(video).name}: detecting"))
     log(f"{Path(video).name}: {len(track)} frames, face found on {len(track) - int(track.lost.sum())}")
     return track
@@ -360,8 +380,13 @@ def run(args) -> int:
             cam_obj = None
             if args.head_pose != "none":
                 cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
+            controls = None
+            if args.controls:
+                controls = CONTROLS_NAME if len(rigs) == 1 else f"{CONTROLS_NAME} {obj.name}"
             out = bake_result(scene, obj, keys, result, name, args.replace, "LINEAR",
-                              args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None)
+                              args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None,
+                              "SCENE_FRAMES" if args.keys_on_scene_frames else "TRUE_TIME",
+                              args.reduce_keys, controls)
             if not args.no_quality:
                 result.write_quality(Path(args.out).resolve().parent / f"{out['action'].name}.csv")
             flagged = result.flagged_frames()

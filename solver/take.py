@@ -63,6 +63,9 @@ class TakeSource:
     image_size: tuple[int, int] | None = None
     fps: float | None = None
     label: str = "take"
+    #: The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
+    #: range is checked against it (:meth:`restricted`).
+    span: tuple[int, int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -74,7 +77,8 @@ class TakeSource:
         check_track(track, label)
         if len(track) and track.lost.all():
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
-        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label)
+        span = (int(track.frames.min()), int(track.frames.max())) if len(track) else None
+        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span)
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -92,7 +96,8 @@ class TakeSource:
         def gen() -> Iterator[LandmarkFrame]:
             for f, t, p in zip(frames, times, points):
                 yield int(f), float(t), (None if np.isnan(p).any() else p)
-        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label)
+        span = (int(frames.min()), int(frames.max())) if len(frames) else None
+        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label, span)
 
     @classmethod
     def from_video(cls, path, detector: str = "dlib", aam=None) -> "TakeSource":
@@ -101,8 +106,68 @@ class TakeSource:
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
-        return cls(iter_video_landmarks(path, detector=detector, aam=aam), int(reader.frame_count),
-                   (int(reader.width), int(reader.height)), float(reader.fps), str(path))
+        count = int(reader.frame_count)
+        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks), count,
+                   (int(reader.width), int(reader.height)), float(reader.fps), str(path),
+                   (0, count - 1) if count > 0 else None)
+
+    def restricted(self, start: int | None = None, end: int | None = None) -> "TakeSource":
+        """The take's frames ``start``–``end`` (video frame numbers, inclusive; None: open end).
+
+        A range that starts past a known frame count is an error now; one that turns out to hold
+        no frame is an error when the take has been read (:meth:`CaptureSession.steps`). Reading
+        stops after ``end``, so the rest of a video is not decoded.
+
+        >>> t = TakeSource.from_arrays(np.zeros((10, 68, 2)), np.arange(10) / 30).restricted(3, 5)
+        >>> [f for f, _, _ in t.frames], t.total
+        ([3, 4, 5], 3)
+        """
+        if start is None and end is None:
+            return self
+        if start is not None and end is not None and end < start:
+            raise FacecapError(f"{self.label}: empty frame range {start}–{end} (the last frame comes "
+                               "before the first)")
+        first, last = self.span if self.span is not None else (None, None)
+        if last is not None and ((start is not None and start > last) or (end is not None and end < first)):
+            raise FacecapError(f"{self.label}: frame range {describe_range(start, end)} is outside the "
+                               f"take (frames {first}–{last})")
+        lo = 0 if start is None else start
+        hi = end if last is None else (last if end is None else min(end, last))
+        if first is not None:
+            lo = max(lo, first)
+        frames = self.frames
+        if isinstance(frames, _VideoFrames):   # a video detects nothing outside the range
+            frames.start, frames.end = lo, hi
+
+        def gen() -> Iterator[LandmarkFrame]:
+            for row in frames:
+                if row[0] < lo:
+                    continue
+                if hi is not None and row[0] > hi:
+                    break          # frames come in order: nothing after the range is read
+                yield row
+        total = (hi - lo + 1) if hi is not None else 0
+        return TakeSource(gen(), total, self.image_size, self.fps, self.label,
+                          (lo, hi) if hi is not None else None)
+
+
+class _VideoFrames:
+    """A video's landmark frames, detected when iterated; frames before ``start`` are decoded
+    but not detected, nothing after ``end`` is decoded (:meth:`TakeSource.restricted` sets them)."""
+
+    def __init__(self, path, detector, aam, iterate) -> None:
+        self.path, self.detector, self.aam, self._iterate = path, detector, aam, iterate
+        self.start: int | None = None
+        self.end: int | None = None
+
+    def __iter__(self) -> Iterator[LandmarkFrame]:
+        limit = None if self.end is None else self.end + 1
+        return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit)
+
+
+def describe_range(start: int | None, end: int | None) -> str:
+    """``"10–20"``, ``"10–end"``, ``"start–20"``."""
+    return f"{'start' if start is None else start}–{'end' if end is None else end}"
 
 
 def open_video_checked(path):
@@ -115,11 +180,13 @@ def open_video_checked(path):
     return reader
 
 
-def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
-    """Detect landmarks on every frame, as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
+def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
+                 start: int | None = None, end: int | None = None):
+    """Detect landmarks on every frame (or frames ``start``–``end``, inclusive), as steps →
+    :class:`~solver.landmarks.io.LandmarkTrack`."""
     from .landmarks.io import LandmarkTrack
 
-    take = TakeSource.from_video(video_path, detector, aam)
+    take = TakeSource.from_video(video_path, detector, aam).restricted(start, end)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -128,6 +195,9 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
         if (i + 1) % chunk == 0:
             yield Progress(i + 1, max(take.total, i + 1), f"detecting frame {f}")
     if not frames:
+        if start is not None or end is not None:
+            raise FacecapError(f"{video_path}: no frame of the video is in the frame range "
+                               f"{describe_range(start, end)}")
         raise InputFileError(f"{video_path}: no frames decoded")
     w, h = take.image_size
     return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path))
