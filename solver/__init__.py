@@ -14,6 +14,7 @@ MediaPipe are slow to load):
 - :mod:`solver.actor` — the actor-specific rig (from the take or from a scan)
 - :mod:`solver.evaluation` — ground truth, errors, heat maps, quality report, figures
 - :mod:`solver.retarget` — shape mappings, Live Link Face CSV, retargeting
+- :mod:`solver.jobs` — many takes × many rigs: the job manifest, resumable jobs, local pool or Dask cluster
 - :mod:`solver.commands` — ``python -m solver …``
 
 The spine every stage uses sits at the root: :mod:`~solver.errors`, :mod:`~solver.fileio`,

@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "solver.commands.evaluate_cmd",
     "solver.commands.actor_cmd",
     "solver.commands.bench_cmd",
+    "solver.commands.manifest_cmd",
 ]
 
 

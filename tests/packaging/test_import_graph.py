@@ -14,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SOLVER = ROOT / "solver"
-STAGES = ["geometry", "landmarks", "tracking", "fitting", "prior", "actor", "evaluation", "retarget"]
+STAGES = ["geometry", "landmarks", "tracking", "fitting", "prior", "actor", "evaluation", "retarget", "jobs"]
 
 
 def _module_name(path: Path) -> str:
