@@ -55,7 +55,7 @@ class DaskPool:
         return self.client.submit(fn, *args, key=key, pure=False)
 
     def as_completed(self, futures):
-        return self._as_completed(futures)
+        return self._as_completed(futures, loop=self.client.loop)
 
     def close(self) -> None:
         self.client.close()

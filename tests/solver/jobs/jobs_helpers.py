@@ -14,7 +14,8 @@ from tests.addon.test_addon_helpers import H, W, make_landmarks, make_rig
 def make_takes(folder, n_takes: int = 3, n_frames: int = 6, corrupt: tuple[int, ...] = (),
                outputs=("weights", "llf", "quality")) -> Path:
     """``folder/jobs.json``: ``n_takes`` landmark CSVs × 2 rigs (``rigA``, ``rigB`` .npz); the takes
-    in ``corrupt`` are damaged files (not a landmark CSV). Returns the manifest's path."""
+    in ``corrupt`` are damaged files (not a landmark CSV). Called again on the same folder it rewrites
+the takes with the same bytes (and repairs those no longer in ``corrupt``). Returns the manifest's path."""
     from solver.landmarks.io import LandmarkTrack, write_landmarks_csv
 
     folder = Path(folder)
@@ -22,7 +23,8 @@ def make_takes(folder, n_takes: int = 3, n_frames: int = 6, corrupt: tuple[int, 
     (folder / "takes").mkdir(exist_ok=True)
     rig = make_rig(seed=0)
     for k, name in enumerate(("rigA", "rigB")):
-        make_rig(seed=k).save(folder / "rigs" / f"{name}.npz")
+        if not (folder / "rigs" / f"{name}.npz").exists():   # an .npz holds its write time: keep it
+            make_rig(seed=k).save(folder / "rigs" / f"{name}.npz")
     (folder / "rigs" / "lmv.json").write_text(json.dumps(list(range(68))))
     takes = []
     for i in range(n_takes):

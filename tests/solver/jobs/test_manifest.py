@@ -1,0 +1,96 @@
+"""The job manifest: parsing JSON and CSV, one error line naming the take and the field."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from solver.cli import main
+from solver.errors import FacecapError
+from solver.jobs.manifest import load_manifest
+from tests.solver.jobs.jobs_helpers import make_takes
+
+
+@pytest.fixture
+def folder(tmp_path):
+    make_takes(tmp_path, n_takes=2)
+    return tmp_path
+
+
+def _write(folder, manifest) -> str:
+    path = folder / "m.json"
+    path.write_text(json.dumps(manifest))
+    return str(path)
+
+
+def _rigs():
+    return [{"name": "A", "rig": "rigs/rigA.npz", "landmark_vertices": "rigs/lmv.json"}]
+
+
+def test_json_defaults_paths_and_options(folder):
+    m = load_manifest(folder / "jobs.json")
+    assert [j.name for j in m.jobs] == ["t00", "t01"]
+    j = m.jobs[0]
+    assert [r.name for r in j.rigs] == ["rigA", "rigB"] and j.rigs[0].prior == "ridge"
+    assert j.landmarks == (folder / "takes" / "t00.csv").resolve()
+    assert j.output_dir == (folder / "out" / "t00").resolve()
+    assert j.options == {"jaw_mode": "fixed"}
+    assert j.writes("solver") == ("weights", "llf", "quality") and j.writes("blender") == ()
+
+
+def test_csv_manifest_lists_and_options(folder):
+    (folder / "m.csv").write_text(
+        "name,landmarks,rigs,landmark_vertices,prior,options,outputs\n"
+        "a,takes/t00.csv,rigs/rigA.npz;rigs/rigB.npz,rigs/lmv.json,ridge;none,smooth_pose=false;prior_scale=0.5,weights;llf\n")
+    j = load_manifest(folder / "m.csv").jobs[0]
+    assert [(r.name, r.prior) for r in j.rigs] == [("rigA", "ridge"), ("rigB", "none")]
+    assert j.options == {"smooth_pose": False, "prior_scale": 0.5}
+    assert j.outputs == ("weights", "llf")
+
+
+@pytest.mark.parametrize("take, where, field_name", [
+    ({"landmarks": "takes/missing.csv"}, "take 1", "landmarks"),
+    ({"landmarks": "takes/t00.csv", "prior": None}, "take 1 (t00)", "prior"),
+    ({"landmarks": "takes/t00.csv", "options": {"jaw_mod": "fixed"}}, "take 1 (t00)", "options"),
+    ({"landmarks": "takes/t00.csv", "options": {"jaw_mode": "wide"}}, "take 1 (t00)", "options"),
+    ({"landmarks": "takes/t00.csv", "options": {"smooth_pose": 3}}, "take 1 (t00)", "options"),
+    ({"landmarks": "takes/t00.csv", "outputs": ["fbx"]}, "take 1 (t00)", "outputs"),
+    ({"landmarks": "takes/t00.csv", "outputs": ["actor"]}, "take 1 (t00)", "outputs"),
+    ({"landmarks": "takes/t00.csv", "name": "a b"}, "take 1", "name"),
+    ({"landmarks": "takes/t00.csv", "rigs": []}, "take 1 (t00)", "rigs"),
+    ({"landmarks": "takes/t00.csv", "camra": "c.json"}, "take 1", "camra"),
+    ({}, "take 1", "video"),
+])
+def test_bad_entry_is_one_line_naming_take_and_field(folder, take, where, field_name):
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"}, "takes": [take]})
+    with pytest.raises(FacecapError) as info:
+        load_manifest(path)
+    msg = str(info.value)
+    assert "\n" not in msg and f"{where}: field '{field_name}'" in msg, msg
+
+
+def test_duplicate_names_and_csv_rows_are_named(folder):
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"},
+                           "takes": [{"landmarks": "takes/t00.csv"}, {"landmarks": "takes/t01.csv", "name": "t00"}]})
+    with pytest.raises(FacecapError, match=r"take 2 \(t00\): field 'name'"):
+        load_manifest(path)
+    (folder / "m.csv").write_text("landmarks,rigs,prior\ntakes/t00.csv,rigs/rigA.npz,ridge\n"
+                                  "takes/t01.csv,rigs/rigA.npz,bogus\n")
+    with pytest.raises(FacecapError, match=r"row 3 \(t01\): field 'prior'"):
+        load_manifest(folder / "m.csv")
+
+
+def test_blender_needs_video_and_importable_rigs(folder):
+    path = _write(folder, {"takes": [{"landmarks": "takes/t00.csv", "rigs": _rigs(), "prior": "ridge",
+                                      "outputs": ["blend"]}]})
+    with pytest.raises(FacecapError, match="field 'video'"):
+        load_manifest(path, "blender")
+    assert load_manifest(path, "solver").jobs[0].writes("solver") == ()
+
+
+def test_cli_reports_a_bad_manifest_in_one_line(folder, capsys):
+    path = _write(folder, {"takes": [{"landmarks": "takes/t00.csv", "rigs": _rigs()}]})
+    assert main(["run-manifest", path]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and "field 'prior'" in err
