@@ -32,6 +32,8 @@ be: the output path (writable, not an input), the .blend, landmark files against
 length, rate). Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
 warning: …`` lines. The output .blend is written to a temporary file beside it and renamed into
 place; Ctrl-C or SIGTERM leave no temporary file and the old output intact (exit 130 / 143).
+``--manifest jobs.json`` runs a job manifest instead, one fresh process per take, resumable
+(:mod:`facecap_addon.batch_manifest`, :mod:`solver.jobs`).
 """
 
 from __future__ import annotations
@@ -376,8 +378,13 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = _argv(argv)
+    if "--manifest" in argv:   # many takes × rigs as resumable jobs (facecap_addon/batch_manifest.py)
+        from .batch_manifest import main as manifest_main
+
+        return manifest_main(argv)
     parser = build_parser()
-    args = parser.parse_args(_argv(argv))
+    args = parser.parse_args(argv)
     try:
         with interrupts_as_exceptions(), print_warnings_as_lines("facecap batch: warning: "):
             return run(args)

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
 def solve_argv(job, rig, out: Path) -> list[str]:
     """The ``python -m solver solve`` arguments of one rig of a job."""
-    from ..options import field_type, option
+    from ..jobs.manifest import option_flags
 
     argv = ["solve", "--rig", str(rig.rig), "--out", str(out), "--quiet"]
     argv += ["--landmark-vertices", str(rig.landmark_vertices)] if rig.landmark_vertices else []
@@ -57,15 +57,7 @@ def solve_argv(job, rig, out: Path) -> list[str]:
     argv += ["--camera", str(job.camera)] if job.camera else []
     argv += ["--aam", str(job.aam)] if job.aam and not job.landmarks else []
     argv += {"none": ["--no-prior"], "ridge": ["--prior-method", "ridge"]}.get(rig.prior, ["--prior", rig.prior])
-    for name, value in job.options.items():
-        if name == "prior_method" and rig.prior == "ridge":
-            continue
-        flag = option(name).cli_flag
-        if field_type(name) is bool:
-            argv.append(flag if value else "--no-" + flag[2:])
-        elif value is not None:
-            argv += [flag, str(value)]
-    return argv
+    return argv + option_flags(job.options, ("prior_method",) if rig.prior == "ridge" else ())
 
 
 def _solve_args(argv: list[str]) -> argparse.Namespace:

@@ -404,6 +404,22 @@ def _typed(e: _Entry, key: str, value, kind: type):
     raise e.error("options", f"{key}: {value!r} is not a {kind.__name__}")
 
 
+def option_flags(options: dict, skip: tuple[str, ...] = ()) -> list[str]:
+    """The command-line flags of a take's ``options`` (as ``solve`` and the batch take them)."""
+    from ..options import field_type, option
+
+    argv: list[str] = []
+    for name, value in options.items():
+        if name in skip or value is None:
+            continue
+        flag = option(name).cli_flag
+        if field_type(name) is bool:
+            argv.append(flag if value else "--no-" + flag[2:])
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
 def _check_for_blender(e: _Entry, job: Job) -> None:
     if job.video is None:
         raise e.error("video", "the Blender batch needs the take's video (its Movie Clip); "
@@ -421,3 +437,7 @@ def _check_for_blender(e: _Entry, job: Job) -> None:
                               "as 'object's in 'blend'")
     if any(r.object for r in job.rigs) and job.blend is None:
         raise e.error("blend", "rigs with an 'object' need the take's 'blend' file")
+    priors = {r.prior for r in job.rigs}
+    if len(priors) > 1 and priors & set(PRIOR_WORDS):
+        raise e.error("prior", "the Blender batch takes one prior word ('ridge', 'none') for all rigs or a "
+                               ".npz per rig; do not mix them")
