@@ -74,6 +74,9 @@ def run_command(args: argparse.Namespace, kind: str, solve: Callable[[Job, "os.P
             + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers} job processes at a time"))
         try:
             records = run_jobs(jobs, kind, command, pool, args.force, log)
+        except KeyboardInterrupt:
+            pool.terminate()
+            raise
         finally:
             pool.close()
     csv_path, txt_path = write_report(records, manifest.output_dir, kind)

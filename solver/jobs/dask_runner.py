@@ -60,5 +60,9 @@ class DaskPool:
     def close(self) -> None:
         self.client.close()
 
+    def terminate(self) -> None:
+        """Ctrl-C of the run: the futures are released, so the scheduler starts no further job;
+        the jobs already running finish (Dask cannot stop a running task), each whole and stamped."""
+
     def n_workers(self) -> int:
         return len(self.client.scheduler_info().get("workers", {}))

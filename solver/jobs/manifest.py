@@ -243,6 +243,12 @@ def load_manifest(path, kind: str = "solver") -> Manifest:
             raise InputFileError(f"{path}: {j.where}: field 'name': {j.name!r} is also {seen[j.name]}; "
                                  "every take needs its own name (its output folder)")
         seen[j.name] = j.where
+    folders: dict[Path, str] = {}
+    for j in jobs:
+        if j.output_dir in folders:
+            raise InputFileError(f"{path}: {j.where}: field 'output_dir': {j.output_dir} is also the folder of "
+                                 f"{folders[j.output_dir]}; every take needs its own folder (its stamp)")
+        folders[j.output_dir] = j.where
     return Manifest(path, output_dir, tuple(jobs))
 
 

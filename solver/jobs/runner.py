@@ -40,6 +40,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -149,9 +150,13 @@ def run_job(job: Job, kind: str, solve: Callable[[Job, Path], dict], force: bool
     if not force and is_current(job, kind, fp):
         return _skipped(JobRecord.from_dict(read_stamp(job, kind)["record"]))
     t0 = time.perf_counter()
-    job.output_dir.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=job.output_dir))
     host = f"{socket.gethostname()}:{os.getppid()}"
+    try:
+        job.output_dir.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=job.output_dir))
+    except OSError as exc:   # no stamp can be written there either: the record says why
+        return JobRecord(job.name, "failed", wall_s=time.perf_counter() - t0, host=host,
+                         error=f"{job.output_dir}: cannot write the take's outputs there ({exc.strerror or exc})")
     try:
         stamp_path(job, kind).unlink(missing_ok=True)   # from here on the take is not "done"
         try:
@@ -216,17 +221,28 @@ def launch_job(argv: list[str], name: str, env: dict | None = None) -> dict:
 
     argv = [sys.executable if a == PYTHON else a for a in argv]
     t0 = time.perf_counter()
-    proc = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, errors="replace",
-                          env={**os.environ, **(env or {})},
-                          preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
-    for line in reversed(proc.stdout.splitlines()):
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, errors="replace",
+                            env={**os.environ, **(env or {})},
+                            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+    with _LOCK:
+        _RUNNING.add(proc)
+    try:
+        stdout, stderr = proc.communicate()
+    finally:
+        with _LOCK:
+            _RUNNING.discard(proc)
+    for line in reversed(stdout.splitlines()):
         if line.startswith(RECORD_PREFIX):
             return json.loads(line[len(RECORD_PREFIX):])
     how = (f"killed by signal {-proc.returncode}" if proc.returncode < 0 else f"exit code {proc.returncode}")
-    last = next((ln.strip() for ln in reversed(proc.stderr.splitlines()) if ln.strip()), "")
+    last = next((ln.strip() for ln in reversed(stderr.splitlines()) if ln.strip()), "")
     return asdict(JobRecord(name, "failed", wall_s=time.perf_counter() - t0, host=socket.gethostname(),
                             error=one_line(f"job process ended ({how}) without finishing"
                                            + (f": {last[:300]}" if last else ""))))
+
+
+_RUNNING: set = set()          # the job processes this process is waiting on (see LocalPool.terminate)
+_LOCK = threading.Lock()
 
 
 # ---------------------------------------------------------------------------------- the pool
@@ -244,6 +260,13 @@ class LocalPool:
 
     def close(self) -> None:
         self._ex.shutdown(wait=True, cancel_futures=True)
+
+    def terminate(self) -> None:
+        """Ctrl-C / SIGTERM of the run: stop the job processes (SIGTERM: each removes its staging
+        folder, nothing half-written is published) instead of waiting for them."""
+        with _LOCK:
+            for proc in _RUNNING:
+                proc.terminate()
 
 
 def jobs_for(manifest: Manifest, kind: str, only: Iterable[str] = ()) -> list[Job]:

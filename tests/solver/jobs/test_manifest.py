@@ -94,3 +94,10 @@ def test_cli_reports_a_bad_manifest_in_one_line(folder, capsys):
     assert main(["run-manifest", path]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and "field 'prior'" in err
+
+
+def test_two_takes_cannot_share_a_folder(folder):
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge", "output_dir": "same"},
+                           "takes": [{"landmarks": "takes/t00.csv"}, {"landmarks": "takes/t01.csv"}]})
+    with pytest.raises(FacecapError, match=r"take 2 \(t01\): field 'output_dir'"):
+        load_manifest(path)

@@ -129,3 +129,32 @@ def test_bad_flags_are_one_line(tmp_path, capsys, argv, message):
     manifest = make_takes(tmp_path, n_takes=1)
     assert main(["run-manifest", str(manifest), *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_run_and_its_job_processes(tmp_path):
+    """SIGTERM of the run stops the job processes too: no staging folder, no stamp of an unfinished take."""
+    import os
+    import signal
+    import time
+
+    psutil = pytest.importorskip("psutil", reason="needs psutil to find the job processes")
+    manifest = make_takes(tmp_path, n_takes=4)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    run = subprocess.Popen([sys.executable, "-m", "solver", "run-manifest", str(manifest), "--workers", "2"],
+                           cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not _stage_dirs(tmp_path):          # a job is solving
+        assert run.poll() is None and time.monotonic() < deadline, run.communicate()
+        time.sleep(0.02)
+    children = psutil.Process(run.pid).children(recursive=True)
+    run.send_signal(signal.SIGTERM)
+    _out, err = run.communicate(timeout=120)
+    assert run.returncode == 143 and err.strip().endswith("terminated"), err
+    _gone, alive = psutil.wait_procs(children, timeout=30)
+    assert not alive
+    assert not _stage_dirs(tmp_path)
+    for take in (tmp_path / "out").iterdir():
+        stamp = take / "facecap-job.json"
+        if stamp.exists():   # a take finished before the signal: whole
+            assert json.loads(stamp.read_text())["status"] in ("done", "failed")
