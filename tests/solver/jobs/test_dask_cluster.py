@@ -128,6 +128,7 @@ def test_cluster_runs_resumes_and_survives_a_killed_worker(tmp_path, cluster):
         time.sleep(0.02)
     job_process, killed_take = found
     victim.kill()                                          # SIGKILL the worker mid-job
+    finished_before = (out / killed_take / "facecap-job.json").exists()   # (a job done in that instant)
     stdout, stderr = coordinator.communicate(timeout=300)
     assert coordinator.returncode == 1, stdout + stderr   # 1: a take failed, recorded
 
@@ -137,7 +138,7 @@ def test_cluster_runs_resumes_and_survives_a_killed_worker(tmp_path, cluster):
     assert [n for n, r in rows.items() if r["status"] != "done"] == [names[CORRUPT]]
     assert rows[names[CORRUPT]]["status"] == "failed" and "t11.csv" in rows[names[CORRUPT]]["error"]
     assert all(rows[n]["frames"] == "6" and rows[n]["lost_frames"] == "1" for n in names if n != names[CORRUPT])
-    if killed_take != names[CORRUPT]:   # the killed job ran again, on the other worker
+    if killed_take != names[CORRUPT] and not finished_before:   # the killed job ran again, on the other worker
         stamp = json.loads((out / killed_take / "facecap-job.json").read_text())
         assert stamp["status"] == "done" and not stamp["record"]["host"].endswith(f":{victim.pid}")
     _check_outputs(out, [n for n in names if n != names[CORRUPT]])
