@@ -6,7 +6,8 @@ One job = one take (all its rigs). Its life:
    camera, AAM, .blend, each rig's files, landmark vertices, prior), the job's settings and the
    facecap version — is compared with the stamp beside its outputs (``<take dir>/facecap-job.json``;
    ``facecap-job.blender.json`` for the Blender batch). A ``done`` stamp with the same fingerprint
-   and every output it lists present: skipped (unless ``force``).
+   and every output it lists present: skipped (unless ``force``). The settings hold the inputs'
+   absolute paths, so a manifest moved to another mount point redoes its takes.
 2. **Solve** in the job's own process (:func:`run_job`), into a hidden staging folder inside the
    take's folder (so the renames below stay on one file system); the stamp is removed first.
 3. **Publish**: every staged file is renamed into place (``os.replace``: each file appears whole

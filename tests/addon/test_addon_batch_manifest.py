@@ -81,3 +81,19 @@ def test_emit_commands_and_bad_manifest(manifest, tmp_path):
     r = _run("--manifest", str(bad))
     assert r.returncode == 2 and r.stderr.strip().startswith("facecap batch: error: ")
     assert "take 1 (a): field 'video'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_blender_flag_runs_each_job_as_blender_b_P(manifest, tmp_path):
+    """``--blender PATH``: each job is ``PATH -b --factory-startup -P batch.py -- --manifest …`` (a
+    stand-in for Blender runs that as this Python running the script, as Blender would)."""
+    fake = tmp_path / "blender"
+    fake.write_text(f"#!/bin/sh\n[ \"$1 $2 $3\" = \"-b --factory-startup -P\" ] || exit 9\nshift 3\n"
+                    f"exec {sys.executable} \"$@\"\n")
+    fake.chmod(0o755)
+    r = _run("--manifest", str(manifest), "--blender", str(fake), "--emit-commands")
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith(f"{fake} -b --factory-startup -P {ROOT / 'facecap_addon' / 'batch.py'} -- --manifest ")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    job = subprocess.run(lines[0].split(), capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
+    assert job.returncode == 0, job.stdout + job.stderr
+    assert "a: done" in job.stdout and (manifest.parent / "jobs_out" / "a" / "a.blend").is_file()
