@@ -249,6 +249,12 @@ def load_manifest(path, kind: str = "solver") -> Manifest:
             raise InputFileError(f"{path}: {j.where}: field 'output_dir': {j.output_dir} is also the folder of "
                                  f"{folders[j.output_dir]}; every take needs its own folder (its stamp)")
         folders[j.output_dir] = j.where
+    for j in jobs:   # outputs never replace inputs: no input inside any take's folder
+        for p in j.input_paths():
+            owner = next((f for f in (p, *p.parents) if f in folders), None)
+            if owner is not None:
+                raise InputFileError(f"{path}: {folders[owner]}: field 'output_dir': {owner} holds {p}, an input "
+                                     f"of {j.where}; outputs never replace inputs, give the take another folder")
     return Manifest(path, output_dir, tuple(jobs))
 
 

@@ -101,3 +101,10 @@ def test_two_takes_cannot_share_a_folder(folder):
                            "takes": [{"landmarks": "takes/t00.csv"}, {"landmarks": "takes/t01.csv"}]})
     with pytest.raises(FacecapError, match=r"take 2 \(t01\): field 'output_dir'"):
         load_manifest(path)
+
+
+def test_inputs_inside_an_output_folder_are_refused(folder):
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"},
+                           "takes": [{"landmarks": "takes/t00.csv", "output_dir": "takes"}]})
+    with pytest.raises(FacecapError, match=r"take 1 \(t00\): field 'output_dir': .*t00.csv, an input of take 1 \(t00\)"):
+        load_manifest(path)
