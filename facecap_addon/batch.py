@@ -39,6 +39,9 @@ times; ``--keys-on-scene-frames`` keys whole scene frames (interpolated) instead
 frame's true time, ``--reduce-keys TOL`` drops keys linear interpolation reproduces within TOL, and
 ``--controls`` also keys the weights as ARKit-named properties of a "FaceCap Controls" empty that
 drivers can read.
+
+``--manifest jobs.json`` runs a job manifest instead, one fresh process per take, resumable
+(:mod:`facecap_addon.batch_manifest`, :mod:`solver.jobs`).
 """
 
 from __future__ import annotations
@@ -409,8 +412,13 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = _argv(argv)
+    if "--manifest" in argv:   # many takes × rigs as resumable jobs (facecap_addon/batch_manifest.py)
+        from .batch_manifest import main as manifest_main
+
+        return manifest_main(argv)
     parser = build_parser()
-    args = parser.parse_args(_argv(argv))
+    args = parser.parse_args(argv)
     try:
         with interrupts_as_exceptions(), print_warnings_as_lines("facecap batch: warning: "):
             return run(args)
