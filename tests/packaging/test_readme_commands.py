@@ -55,8 +55,15 @@ def batch_flags() -> frozenset[str]:
 
         p = argparse.ArgumentParser()
         add_arguments(p)
-        return frozenset(script_flags("facecap_addon/batch.py") | _flags(p))
-    return frozenset(_flags(build_parser()))
+        return frozenset(script_flags("facecap_addon/batch.py") | _flags(p) | _manifest_flags())
+    return frozenset(_flags(build_parser()) | _manifest_flags())
+
+
+def _manifest_flags() -> set[str]:
+    """``batch --manifest`` has a parser of its own (facecap_addon/batch_manifest.py)."""
+    from facecap_addon.batch_manifest import build_parser as manifest_parser
+
+    return set(_flags(manifest_parser()))
 
 
 @lru_cache(maxsize=None)
