@@ -67,10 +67,12 @@ def register() -> None:
 
 
 def unregister() -> None:
+    """Remove everything :func:`register` added; safe to call again (Blender's exit disables the
+    add-on after the atexit handler above has already unregistered it) or after a partial register."""
     global _registered
     import atexit
 
     atexit.unregister(_unregister_at_exit)
     for mod in reversed(_modules()):
-        mod.unregister()
+        mod.unregister()          # each module's unregister skips what is already removed
     _registered = False

@@ -97,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--head-pose", choices=["none", "object", "camera"], default="none",
                     help="also key the head pose on the rig object or on the camera")
     ap.add_argument("--match-scene", action="store_true",
-                    help="set the scene frame rate and range from the first video (a new scene, "
+                    help="set the scene frame rate, range and render resolution from the first video, "
+                         "and with --head-pose make the FaceCap camera the scene camera (a new scene, "
                          "made when no --blend is given, always takes them)")
     ap.add_argument("--no-clips", action="store_true", help="do not add the videos as Movie Clips")
     ap.add_argument("--no-quality", action="store_true",
@@ -351,7 +352,9 @@ def run(args) -> int:
             obj = _solve_target(args, scene, obj, keys, result, take_name)
             cam_obj = None
             if args.head_pose != "none":
-                cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
+                # the scene's camera and render size only where the scene takes the video's settings
+                cam_obj = scene_io.setup_blender_camera(scene, camera, clip,
+                                                        set_scene=args.match_scene or new_scene)
             out = bake_result(scene, obj, keys, result, name, args.replace, "LINEAR",
                               args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None)
             if not args.no_quality:

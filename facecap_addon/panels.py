@@ -7,6 +7,7 @@ import bpy
 from solver.options import OPTIONS
 
 from . import overlay, rig_io
+from .registration import classes_factory
 from .operators import landmark_description
 from .operators.common import (PACKED_PRIOR_TEXT, why_no_clip, why_no_landmark_vertices, why_no_tracks)
 from .operators.solve import no_prior_warning
@@ -145,7 +146,10 @@ def draw_camera(layout, context):
     text = {"GUESS": "Step 4: intrinsics guessed from the video size (calibrate for better depth)",
             "MANUAL": "Step 4 done: intrinsics typed in or calibrated",
             "FILE": "Step 4 done: intrinsics from a camera file"}[s.camera_source]
-    if s.camera_source == "FILE" and not s.camera_path:
+    missing = why_no_clip(context)
+    if missing:
+        status_line(layout, False, missing)
+    elif s.camera_source == "FILE" and not s.camera_path:
         status_line(layout, False, "Choose the Camera File (or set Intrinsics to Guess)")
     else:
         status_line(layout, True, text)
@@ -171,7 +175,7 @@ def draw_camera(layout, context):
 
             cam = Camera.guess(*movie.size)
             layout.label(text=f"Guess: f = {cam.fx:.0f} px for {movie.size[0]}×{movie.size[1]}", icon="INFO")
-    layout.operator("facecap.camera_guess", text="Copy Guess to Manual")
+    layout.operator("facecap.camera_guess")
     box = layout.box()
     box.label(text="Calibrate from a checkerboard clip")
     box.prop(s, "calib_clip")
@@ -183,6 +187,7 @@ def draw_camera(layout, context):
     if s.calib_rms >= 0:
         box.label(text=f"Reprojection error {s.calib_rms:.3f} px ({s.calib_views} views)")
     layout.operator("facecap.setup_camera", icon="OUTLINER_OB_CAMERA")
+    layout.prop(s, "camera_sets_scene")
 
 
 def draw_prior(layout, context):
@@ -222,6 +227,7 @@ def draw_solve(layout, context):
     layout.prop(s, "head_pose")
     if s.head_pose != "NONE":
         layout.prop(s, "camera_object")
+        layout.prop(s, "camera_sets_scene")
     row = layout.row()
     row.scale_y = 1.5
     row.enabled = not s.running
@@ -312,12 +318,4 @@ def _panels(space: str, keys=None) -> list:
 PANELS = _panels("VIEW_3D") + _panels("CLIP_EDITOR", CLIP_SECTIONS)  # both: the whole workflow
 CLASSES = (FACECAP_UL_mapping, *RETARGET_CLASSES, *PANELS)
 
-
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = classes_factory(CLASSES)

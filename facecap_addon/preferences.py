@@ -9,6 +9,7 @@ import os
 import bpy
 from bpy.props import StringProperty
 
+from .registration import classes_factory
 from solver.dependencies import dependency_report
 from solver.landmarks.detectors import DLIB_MODEL_ENV
 
@@ -60,12 +61,9 @@ def addon_preferences():
 CLASSES = (FACECAP_AP_preferences,)
 
 
+_register_classes, unregister = classes_factory(CLASSES)
+
+
 def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
+    _register_classes()
     _apply_dlib_model()
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)

@@ -8,6 +8,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
+from .registration import classes_factory, remove_pointer
 from solver.options import CHOICES, OPTIONS, default, description, field_type
 from solver.evaluation.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX
 
@@ -231,8 +232,13 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("OBJECT", "Move Head", "Key the rig object's transform in front of the camera"),
         ("CAMERA", "Move Camera", "Key the camera around a still head")])
     camera_object: PointerProperty(type=bpy.types.Object, name="Camera", poll=_is_camera,
-                                   description="Camera for the head pose and overlay "
-                                               "(default: the scene camera, created if missing)")
+                                   description="Camera for the head pose and overlay (empty: a "
+                                               "dedicated FaceCap Camera, made the first time)")
+    camera_sets_scene: BoolProperty(
+        name="Set Scene Camera and Resolution", default=False,
+        description="Camera Overlay and Solve with head pose also make the FaceCap camera the scene "
+                    "camera and set the render resolution to the video's (off: the scene's camera and "
+                    "render settings are left as they are)")
     # --- Live Link Face and retarget
     source_action: PointerProperty(
         type=bpy.types.Action, name="Take Action", poll=_is_shape_key_action,
@@ -278,15 +284,16 @@ for _opt in OPTIONS:          # one property per capture option: a new setting a
 CLASSES = (FACECAP_PG_shape_map, FACECAP_PG_rig, FACECAP_PG_scene)
 
 
+_register_classes, _unregister_classes = classes_factory(CLASSES)
+
+
 def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
+    _register_classes()
     bpy.types.Scene.facecap = PointerProperty(type=FACECAP_PG_scene)
     bpy.types.Object.facecap = PointerProperty(type=FACECAP_PG_rig)
 
 
 def unregister() -> None:
-    del bpy.types.Object.facecap
-    del bpy.types.Scene.facecap
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+    remove_pointer(bpy.types.Object, "facecap")
+    remove_pointer(bpy.types.Scene, "facecap")
+    _unregister_classes()

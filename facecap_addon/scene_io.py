@@ -6,7 +6,8 @@
   Solver pixels are OpenCV's (0-based, pixel centres at integers, y down), so
   ``x_n = (x + 0.5) / width`` and ``y_n = 1 − (y + 0.5) / height``. Lost frames have no marker.
 * Scene frame rate from a video (integer fps + fps_base for NTSC-style rates).
-* Blender camera from intrinsics (lens, sensor, shift) with the clip as background: the overlay.
+* Blender camera from intrinsics (lens, sensor, shift) with the clip as background: the overlay, on
+  a dedicated FaceCap camera (the scene's camera and render settings only with the user's consent).
 """
 
 from __future__ import annotations
@@ -79,15 +80,17 @@ def fps_to_scene(fps: float) -> tuple[int, float]:
 
 
 def match_scene_to_clip(scene: bpy.types.Scene, clip: bpy.types.MovieClip, rate: bool = True,
-                        frame_range: bool = True) -> None:
-    """Set the scene's frame rate and/or frame range to the clip's."""
-    match_scene_to_video(scene, clip_fps(clip), clip.frame_duration, tuple(clip.size), rate, frame_range)
+                        frame_range: bool = True, resolution: bool = False) -> None:
+    """Set the scene's frame rate, frame range and/or render resolution to the clip's."""
+    size = tuple(clip.size) if resolution else (0, 0)
+    match_scene_to_video(scene, clip_fps(clip), clip.frame_duration, size, rate, frame_range)
     clip.frame_start = scene.frame_start
 
 
 def match_scene_to_video(scene: bpy.types.Scene, fps: float, n_frames: int, size=(0, 0),
                          rate: bool = True, frame_range: bool = True) -> None:
-    """Set the scene's frame rate, range (the video's duration in scene frames) and resolution."""
+    """Set the scene's frame rate, range (the video's duration in scene frames) and, when ``size``
+    is given, the render resolution."""
     if rate:
         scene.render.fps, scene.render.fps_base = fps_to_scene(fps)
     if frame_range:
@@ -294,20 +297,40 @@ def store_camera(settings, cam) -> None:
     settings.camera_source = "MANUAL"
 
 
-def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Object:
-    """A Blender camera matching the intrinsics, with ``clip`` as its background (the overlay).
+#: Custom property marking the camera object FaceCap made for itself (reused, never the user's).
+CAMERA_TAG = "facecap_camera"
+CAMERA_NAME = "FaceCap Camera"
+
+
+def facecap_camera(scene) -> bpy.types.Object:
+    """The scene's dedicated FaceCap camera: the chosen Camera, else the one FaceCap made before
+    (tagged), else a new one at the origin looking along +Y. Never the scene's own camera."""
+    chosen = scene.facecap.camera_object
+    if chosen is not None and chosen.type == "CAMERA":
+        return chosen
+    for obj in scene.objects:
+        if obj.type == "CAMERA" and obj.get(CAMERA_TAG):
+            return obj
+    data = bpy.data.cameras.new(CAMERA_NAME)
+    cam_obj = bpy.data.objects.new(CAMERA_NAME, data)
+    cam_obj[CAMERA_TAG] = True
+    scene.collection.objects.link(cam_obj)
+    cam_obj.location = (0.0, 0.0, 0.0)
+    cam_obj.rotation_euler = (math.pi / 2, 0.0, 0.0)   # at the origin, looking along +Y
+    return cam_obj
+
+
+def setup_blender_camera(scene, cam, clip=None, cam_obj=None, set_scene: bool = False) -> bpy.types.Object:
+    """The FaceCap camera (:func:`facecap_camera`, or ``cam_obj``) set to the intrinsics, with
+    ``clip`` as its background (the overlay).
 
     Sensor 36 mm along the longer side; lens = f · sensor / longer side; the principal point
-    offset becomes lens shift.
+    offset becomes lens shift. The scene's camera and render settings are only changed with
+    ``set_scene`` (the user's consent): then the FaceCap camera becomes ``scene.camera`` and the
+    render resolution and pixel aspect become the video's.
     """
     if cam_obj is None:
-        cam_obj = scene.facecap.camera_object or scene.camera
-    if cam_obj is None:
-        data = bpy.data.cameras.new("FaceCap Camera")
-        cam_obj = bpy.data.objects.new("FaceCap Camera", data)
-        scene.collection.objects.link(cam_obj)
-        cam_obj.location = (0.0, 0.0, 0.0)
-        cam_obj.rotation_euler = (math.pi / 2, 0.0, 0.0)   # at the origin, looking along +Y
+        cam_obj = facecap_camera(scene)
     data = cam_obj.data
     w, h = cam.width, cam.height
     longer = max(w, h)
@@ -317,8 +340,11 @@ def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Objec
     data.shift_x = (w / 2.0 - (cam.cx + 0.5)) / longer
     data.shift_y = ((cam.cy + 0.5) - h / 2.0) / longer
     data.clip_start, data.clip_end = 0.01, 1000.0
-    scene.render.resolution_x, scene.render.resolution_y = int(w), int(h)
-    scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = 1.0, float(cam.fy / cam.fx)
+    if set_scene:
+        scene.render.resolution_x, scene.render.resolution_y = int(w), int(h)
+        scene.render.resolution_percentage = 100
+        scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = 1.0, float(cam.fy / cam.fx)
+        scene.camera = cam_obj
     if clip is not None:
         data.show_background_images = True
         bg = next((b for b in data.background_images if b.source == "MOVIE_CLIP"), None) \
@@ -328,9 +354,25 @@ def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Objec
         bg.use_camera_clip = False
         bg.alpha = 1.0
         bg.frame_method = "STRETCH"
-    scene.camera = cam_obj
     scene.facecap.camera_object = cam_obj
     return cam_obj
+
+
+def camera_advice(scene, cam_obj, cam) -> str:
+    """What the user should know to see the overlay through ``cam_obj`` ("" when nothing): the
+    camera view only lines up with the video when the render size has the video's shape."""
+    r = scene.render
+    rw, rh = r.resolution_x * r.pixel_aspect_x, r.resolution_y * r.pixel_aspect_y
+    notes = []
+    if abs(rw / rh - cam.width / (cam.height * cam.fx / cam.fy)) > 1e-3:
+        notes.append(f"the render size is {r.resolution_x}×{r.resolution_y}, the video's {cam.width}×{cam.height}: "
+                     "the overlay lines up only at the video's shape")
+    if scene.camera is not cam_obj:
+        notes.append(f"the scene camera is {scene.camera.name if scene.camera else 'none'}")
+    if not notes:
+        return ""
+    return (f"{cam_obj.name} is set up; " + "; ".join(notes)
+            + " (tick Set Scene Camera and Resolution in FaceCap ▸ Camera to change them)")
 
 
 def save_blend_atomic(path, compress: bool = False) -> None:

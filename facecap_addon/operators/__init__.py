@@ -6,8 +6,7 @@ landmarks → camera → prior → solve (and ``evaluate``: error heat maps agai
 
 from __future__ import annotations
 
-import bpy
-
+from ..registration import classes_factory
 from . import actor, camera, evaluate, landmarks, livelink, prior, retarget, rig, solve, video
 from .prior import PACKED_PRIOR_TEXT, gather_prior_data, packed_prior_path, prior_file  # noqa: F401
 from .rig import landmark_description  # noqa: F401
@@ -16,12 +15,4 @@ from .solve import make_solve_job  # noqa: F401
 CLASSES = (*video.CLASSES, *rig.CLASSES, *actor.CLASSES, *landmarks.CLASSES, *camera.CLASSES, *prior.CLASSES,
            *solve.CLASSES, *evaluate.CLASSES, *livelink.CLASSES, *retarget.CLASSES)
 
-
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = classes_factory(CLASSES)

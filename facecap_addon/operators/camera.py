@@ -12,10 +12,11 @@ from .common import clip, poll_all, reports_errors, settings, why_no_calibration
 
 
 class FACECAP_OT_camera_guess(bpy.types.Operator):
-    """Guess intrinsics from the video size (focal length 1.2 × the longer side)"""
+    """Copy the intrinsics guessed from the video size (focal length 1.2 × the longer side) into the
+    Manual values, to edit them"""
 
     bl_idname = "facecap.camera_guess"
-    bl_label = "Guess Intrinsics"
+    bl_label = "Copy Guess to Manual"
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
@@ -55,7 +56,8 @@ class FACECAP_OT_camera_calibrate(bpy.types.Operator):
 
 
 class FACECAP_OT_setup_camera(bpy.types.Operator):
-    """Make (or update) a camera with these intrinsics and the video as background: the overlay"""
+    """Set up the FaceCap camera with these intrinsics and the video as its background: the overlay
+    (the scene's camera and render size only with Set Scene Camera and Resolution)"""
 
     bl_idname = "facecap.setup_camera"
     bl_label = "Camera Overlay"
@@ -67,10 +69,25 @@ class FACECAP_OT_setup_camera(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
+        s = settings(context)
         movie = clip(context)
-        cam = scene_io.camera_from_settings(settings(context), *movie.size)
-        scene_io.setup_blender_camera(context.scene, cam, movie)
+        cam = scene_io.camera_from_settings(s, *movie.size)
+        cam_obj = scene_io.setup_blender_camera(context.scene, cam, movie, set_scene=s.camera_sets_scene)
+        look_through(context, cam_obj)
+        advice = scene_io.camera_advice(context.scene, cam_obj, cam)
+        self.report({"INFO"}, advice or f"{cam_obj.name} is the scene camera, with the video as background")
 
+
+def look_through(context, cam_obj) -> None:
+    """Show ``cam_obj`` in the 3D View the button was pressed in (that view's own camera: the
+    scene's camera stays as it is)."""
+    space = getattr(context, "space_data", None)
+    if space is None or space.type != "VIEW_3D" or space.region_3d is None:
+        return
+    if context.scene.camera is not cam_obj:
+        space.use_local_camera = True
+        space.camera = cam_obj
+    space.region_3d.view_perspective = "CAMERA"
 
 
 CLASSES = (FACECAP_OT_camera_guess, FACECAP_OT_camera_calibrate, FACECAP_OT_setup_camera)

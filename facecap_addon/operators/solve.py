@@ -66,7 +66,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     def finish(result):
         cam_obj = None
         if head != "NONE":
-            cam_obj = scene_io.setup_blender_camera(scene, camera, movie)
+            cam_obj = scene_io.setup_blender_camera(scene, camera, movie, set_scene=s.camera_sets_scene)
         out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie)
         report = write_quality_beside_blend(result, out["action"].name)
         err = result.mean_reprojection_px

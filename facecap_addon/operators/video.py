@@ -55,14 +55,18 @@ class FACECAP_OT_load_video(bpy.types.Operator):
 
 
 class FACECAP_OT_match_scene(bpy.types.Operator):
-    """Set the scene frame rate and range to the video's (asks first)"""
+    """Set the scene frame rate, range and (if ticked) render resolution to the video's (asks first)"""
 
     bl_idname = "facecap.match_scene"
     bl_label = "Match Scene to Video"
     bl_options = {"REGISTER", "UNDO"}
 
-    set_frame_rate: BoolProperty(name="Frame Rate", default=True)
-    set_frame_range: BoolProperty(name="Frame Range", default=True)
+    set_frame_rate: BoolProperty(name="Frame Rate", default=True,
+                                 description="Set the scene frame rate to the video's")
+    set_frame_range: BoolProperty(name="Frame Range", default=True,
+                                  description="Set the scene frame range to the video's length")
+    set_resolution: BoolProperty(name="Resolution", default=False,
+                                 description="Set the render resolution to the video's size")
 
     @classmethod
     def poll(cls, context):
@@ -83,11 +87,12 @@ class FACECAP_OT_match_scene(bpy.types.Operator):
                                f"frames {sc.frame_start}–{sc.frame_end}")
         self.layout.prop(self, "set_frame_rate")
         self.layout.prop(self, "set_frame_range")
+        self.layout.prop(self, "set_resolution")
 
     @reports_errors
     def execute(self, context):
         scene_io.match_scene_to_clip(context.scene, clip(context), self.set_frame_rate,
-                                     self.set_frame_range)
+                                     self.set_frame_range, self.set_resolution)
 
 
 

@@ -203,7 +203,8 @@ def test_camera_file_passes_through(case, tmp_path):
              "--out", str(out))
     assert r.returncode == 0, r.stderr
     bpy.ops.wm.open_mainfile(filepath=str(out))
-    cam = bpy.context.scene.camera
+    cam = next(o for o in bpy.data.objects if o.get("facecap_camera"))   # the dedicated FaceCap camera:
+    assert bpy.context.scene.camera is not cam                            # a user's scene keeps its own
     assert cam.data.lens == pytest.approx(200.0 * 36.0 / 160.0, rel=1e-6)
     assert cam.animation_data.action.name == "a_camera"
 

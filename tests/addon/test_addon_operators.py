@@ -142,8 +142,10 @@ def test_head_pose_overlay_projects_onto_landmarks(take, mode):
 
     scene = take["scene"]
     scene.facecap.head_pose = mode
+    scene.facecap.camera_sets_scene = True          # the render size must be the video's to line up
     assert bpy.ops.facecap.solve_bake() == {"FINISHED"}
     cam = scene.camera
+    assert cam is scene.facecap.camera_object and cam.get(scene_io.CAMERA_TAG)
     assert cam is not None and cam.data.background_images[0].clip == take["clip"]
     obj = take["obj"]
     lmv = rig_io.get_landmark_vertices(obj)
@@ -237,9 +239,50 @@ def test_camera_guess_and_blender_camera(take):
     assert bpy.ops.facecap.camera_guess() == {"FINISHED"}
     assert s.camera_source == "MANUAL" and s.fx == pytest.approx(take["cam"].fx)
     assert bpy.ops.facecap.setup_camera() == {"FINISHED"}
-    cam = take["scene"].camera.data
+    cam = s.camera_object.data
     assert cam.lens == pytest.approx(take["cam"].fx * 36.0 / W)
     assert cam.shift_x == pytest.approx(0.0, abs=1e-9) and cam.shift_y == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("head_pose", ["NONE", "OBJECT"])
+def test_overlay_and_solve_leave_the_scene_camera_and_render_settings_alone(take, head_pose):
+    """Issue 17: Camera Overlay and Solve (with head pose) set up a dedicated FaceCap camera, reused
+    on every click; the scene's own camera (its lens) and the render settings only change with
+    Set Scene Camera and Resolution."""
+    scene = take["scene"]
+    user_cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(user_cam)
+    scene.camera, user_cam.data.lens = user_cam, 35.0
+    scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
+    scene.facecap.head_pose = head_pose
+    before = (scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage,
+              scene.render.pixel_aspect_x, scene.render.pixel_aspect_y)
+    for _ in range(2):
+        assert bpy.ops.facecap.setup_camera() == {"FINISHED"}
+        assert bpy.ops.facecap.solve_bake() == {"FINISHED"}
+    made = [o for o in bpy.data.objects if o.type == "CAMERA" and o is not user_cam]
+    assert len(made) == 1 and made[0] is scene.facecap.camera_object and made[0].get(scene_io.CAMERA_TAG)
+    assert made[0].data.lens == pytest.approx(take["cam"].fx * 36.0 / W)
+    assert made[0].data.background_images[0].clip == take["clip"]
+    assert scene.camera is user_cam and user_cam.data.lens == 35.0
+    assert (scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage,
+            scene.render.pixel_aspect_x, scene.render.pixel_aspect_y) == before
+    assert "Set Scene Camera and Resolution" in scene_io.camera_advice(scene, made[0], take["cam"])
+    # with the user's consent: the FaceCap camera renders, at the video's size
+    scene.facecap.camera_sets_scene = True
+    assert bpy.ops.facecap.setup_camera() == {"FINISHED"}
+    assert scene.camera is made[0] and (scene.render.resolution_x, scene.render.resolution_y) == (W, H)
+    assert user_cam.data.lens == 35.0
+    assert scene_io.camera_advice(scene, made[0], take["cam"]) == ""
+
+
+def test_match_scene_changes_the_resolution_only_when_asked(take):
+    scene = take["scene"]
+    scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
+    assert bpy.ops.facecap.match_scene() == {"FINISHED"}
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (1920, 1080)
+    assert bpy.ops.facecap.match_scene(set_resolution=True) == {"FINISHED"}
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (W, H)
 
 
 def test_prior_from_actions_then_solve_with_it(take, tmp_path):
