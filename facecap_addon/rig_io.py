@@ -208,8 +208,13 @@ def object_from_rig(rig, name: str = "Face", collection: bpy.types.Collection | 
 
 def import_obj_set(folder, landmark_vertices=None, name: str | None = None,
                    up_axis: str = "Y", scale: float = 0.01) -> bpy.types.Object:
-    """Build a mesh object with shape keys from an OBJ-set folder (via ``solver.rig.load_rig``)."""
+    """Build a mesh object with shape keys from an OBJ-set folder (via ``solver.rig.load_rig``).
+
+    Without ``landmark_vertices`` the folder's own landmark file is used when it has one
+    (``solver.rig.find_landmark_file``: ICT-FaceKit's ``vertex_indices.json``)."""
     from pathlib import Path
 
-    rig = load_rig(folder, landmark_vertices)
+    from solver.rig import find_landmark_file
+
+    rig = load_rig(folder, landmark_vertices or find_landmark_file(folder))
     return object_from_rig(rig, name or Path(folder).name, up_axis=up_axis, scale=scale)

@@ -272,6 +272,24 @@ def load_vertex_regions(path: str | os.PathLike) -> dict[str, np.ndarray]:
             for key, name in REGION_KEYS.items() if isinstance(data.get(key), list)}
 
 
+#: Landmark-vertex files an OBJ-set folder may hold (ICT-FaceKit ships ``vertex_indices.json``),
+#: used when no landmark file is given (:func:`find_landmark_file`).
+LANDMARK_FILE_NAMES = ("vertex_indices.json", "landmark_vertices.json")
+
+
+def find_landmark_file(rig_path: str | os.PathLike) -> Path | None:
+    """The landmark-vertex JSON inside an OBJ-set folder (one of :data:`LANDMARK_FILE_NAMES`), or
+    None (also for a rig ``.npz``, which keeps its landmark vertices itself).
+
+    >>> find_landmark_file("no/such/folder") is None
+    True
+    """
+    folder = Path(rig_path)
+    if not folder.is_dir():
+        return None
+    return next((folder / n for n in LANDMARK_FILE_NAMES if (folder / n).is_file()), None)
+
+
 def load_landmark_vertices(path: str | os.PathLike, n_vertices: int | None = None) -> np.ndarray:
     """Read 68 landmark vertex indices from JSON (a list, or ``{"idx_to_landmark_verts": [...]}``)."""
     path = Path(path)

@@ -58,11 +58,16 @@ def register(subparsers) -> None:
 
 
 def _load_rig(args):
-    from ..rig import load_rig
+    from ..rig import find_landmark_file, load_rig
 
     from ..validate import check_rig_for_solving
 
-    rig = load_rig(args.rig, args.landmark_vertices)
+    landmarks = args.landmark_vertices
+    if landmarks is None and find_landmark_file(args.rig) is not None:
+        landmarks = find_landmark_file(args.rig)        # e.g. ICT-FaceKit's vertex_indices.json
+        if not args.quiet:
+            print(f"landmark vertices: {landmarks} (in the rig folder; --landmark-vertices to choose others)")
+    rig = load_rig(args.rig, landmarks)
     check_rig_for_solving(rig, args.rig)
     return rig
 

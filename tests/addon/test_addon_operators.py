@@ -319,3 +319,23 @@ def test_prior_from_actions_then_solve_with_it(take, tmp_path):
     bpy.data.texts.remove(bpy.data.texts[operators.PACKED_PRIOR_TEXT])
     with pytest.raises(RuntimeError, match="prior file not found"):
         bpy.ops.facecap.solve_bake()
+
+
+def test_import_obj_set_picks_up_the_folders_landmark_file(tmp_path, monkeypatch):
+    """Issue 17: an OBJ set with ICT-FaceKit's vertex_indices.json beside it comes in with its 68
+    landmark vertices, and the report says so in one line; without one it says what to do."""
+    import json
+
+    from solver.rig import write_obj_set
+
+    monkeypatch.setenv("FACECAP_CACHE", str(tmp_path / "cache"))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    rig = make_rig()
+    folder = write_obj_set(rig, tmp_path / "set")
+    assert bpy.ops.facecap.import_obj_set(directory=str(folder)) == {"FINISHED"}
+    assert rig_io.get_landmark_vertices(bpy.context.scene.facecap.rig_object) is None
+    lmv = (np.arange(68) * 1 + 10) % rig.n_vertices
+    (folder / "vertex_indices.json").write_text(json.dumps({"idx_to_landmark_verts": lmv.tolist()}))
+    assert bpy.ops.facecap.import_obj_set(directory=str(folder)) == {"FINISHED"}
+    obj = bpy.context.scene.facecap.rig_object
+    np.testing.assert_array_equal(rig_io.get_landmark_vertices(obj), lmv)

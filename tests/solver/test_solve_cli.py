@@ -244,3 +244,27 @@ def test_solve_writes_the_quality_report_beside_the_weights(setup, capsys):
     assert "w.quality.csv" in capsys.readouterr().out
     assert main(solve_args(d, "--no-prior", "--no-quality", out="v.csv")) == 0
     assert not (d / "v.quality.csv").exists()
+
+
+def test_solve_picks_up_the_landmark_file_in_an_obj_set_folder(setup, capsys, monkeypatch):
+    """Issue 17: ``--rig DIR`` of an OBJ set holding ICT-FaceKit's ``vertex_indices.json`` needs no
+    ``--landmark-vertices``; the solve says in one line which file it used."""
+    from solver.rig import find_landmark_file, write_obj_set
+
+    d, W = setup
+    monkeypatch.setenv("FACECAP_CACHE", str(d / "cache"))
+    rig = Rig.load(d / "rig.npz")
+    rig.face_indices, rig.face_offsets = np.array([0, 1, 2], np.int32), np.array([0, 3], np.int32)
+    folder = write_obj_set(rig, d / "objset")
+    assert find_landmark_file(folder) is None
+    argv = ["solve", "--rig", str(folder), "--landmarks", str(d / "lm.csv"), "--camera", str(d / "cam.json"),
+            "--no-prior", "--out", str(d / "w.csv")]
+    assert "landmark" in run_error(capsys, argv)                    # none given, none in the folder
+    (folder / "vertex_indices.json").write_text(json.dumps({"idx_to_landmark_verts": rig.landmark_vertices.tolist(),
+                                                            "idx_to_fitting_verts": list(range(100))}))
+    assert find_landmark_file(folder) == folder / "vertex_indices.json"
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if "vertex_indices.json" in line]
+    assert len(lines) == 1 and lines[0].startswith("landmark vertices: "), out
+    assert "solved 12 frames" in out
