@@ -172,6 +172,23 @@ def description(field: str) -> str:
     return text[:end.start() + 1] if end else text
 
 
+def blender_description(field: str) -> str:
+    """The tooltip of the field's Blender property: :func:`description` with the unit (when the
+    text does not name it already) and, for a field that may be None, the number that stands for
+    None in Blender instead of "empty".
+
+    >>> blender_description("prior_lambda")
+    "The prior term's weight λ (0: the method's default)."
+    """
+    opt = option(field)
+    text = description(field)
+    if opt.none_value is not None:
+        text = text.replace("(empty:", f"({opt.none_value:g}:")
+    if opt.unit and f"({opt.unit})" not in text:
+        text += f" ({opt.unit})"
+    return text
+
+
 # ------------------------------------------------------------------------ argparse
 def add_arguments(parser: argparse.ArgumentParser, group_title: str = "capture settings") -> None:
     """One flag per option, in an argument group; unspecified flags stay at the settings' defaults."""

@@ -78,7 +78,7 @@ class TrackerSettings:
         frame's shape fast expressions look like outliers too, and it did not lower the 3D error
         (σ = 2 px, 2 % outliers of 10 px).
     min_inlier_fraction : float, default 0.75
-        ``reject_outliers`` acts only when at least this fraction of landmarks are inliers.
+        Outlier rejection acts only when at least this fraction of landmarks are inliers.
     joint_refine : bool, default True
         Refine pose and weights together by Gauss–Newton after PnP: removes the one-frame lag of a
         PnP against the previous frame's shape.
@@ -87,8 +87,8 @@ class TrackerSettings:
     fit_iterations : int, default 6
         Cap on Gauss–Newton iterations per fit.
     fit_tol : float, default 1e-4
-        The fit stops when its next step would change no weight by more than this (makes the
-        weights a continuous function of the landmarks; see ``solver.fitting.fit._gauss_newton``).
+        The fit stops when its next step would change no weight by more than this (the weights
+        then change smoothly with the landmarks). See ``solver.fitting.fit._gauss_newton``.
     damping : float, default 1e-6
         Levenberg damping added to the Gauss–Newton normal matrix.
     prior_scale : float, default 1.0
@@ -171,10 +171,11 @@ class CaptureSettings(TrackerSettings):
     prior_lambda : float or None, default None
         The prior term's weight λ (empty: the method's default). See :data:`solver.prior.terms.DEFAULTS`.
     actor_calibration : {"off", "online", "take"}, default "off"
-        Learn the performer's face from the take before trusting its expressions: "online" adapts
-        during the first ``actor_seconds`` and then holds the actor fixed (those first frames are
-        solved again with it), "take" fits the actor on the whole take's landmarks and then solves
-        (:func:`solver.actor.calibration.fit_actor_from_landmarks`; ``benchmarks/bench_actor.py``).
+        Learn the performer's face from the take before trusting its expressions: "online" learns it
+        during the take's first seconds and then holds it (those first frames are solved again with
+        it), "take" learns it from the whole take's landmarks and then solves. Online calibrates on
+        the first ``actor_seconds``; see :func:`solver.actor.calibration.fit_actor_from_landmarks`
+        and ``benchmarks/bench_actor.py``.
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
