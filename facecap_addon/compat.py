@@ -13,6 +13,9 @@ Each function takes the Blender version as a tuple (default: the running Blender
 * Which data-block type an Action animates: ``ActionSlot.target_id_type`` on layered versions,
   ``Action.id_root`` on legacy ones (:func:`action_id_types`).
 * Mesh polygons: ``MeshPolygon.loop_total`` is derived from ``loop_start`` and read-only.
+* File-path properties: from 4.5 on a ``FILE_PATH``/``DIR_PATH`` string property must say it takes
+  blend-relative ``//`` paths (``options={'PATH_SUPPORTS_BLEND_RELATIVE'}``), else Blender warns
+  and shows the path as invalid; 4.2–4.4 have no such option (every path property takes them).
 * GPU: the ``POINT_UNIFORM_COLOR`` shader (with a ``size`` uniform) exists from 4.3 on; 4.2 draws
   points with ``UNIFORM_COLOR`` and the GL point size.
 """
@@ -27,6 +30,8 @@ LAYERED_ACTIONS = (4, 4, 0)
 COPY_FCURVE = (5, 0, 0)
 #: First Blender with the point shader that takes a size uniform.
 POINT_SHADER = (4, 3, 0)
+#: First Blender whose path properties must opt in to blend-relative ``//`` paths.
+BLEND_RELATIVE_OPTION = (4, 5, 0)
 
 
 def running_version() -> tuple[int, int, int]:
@@ -117,3 +122,13 @@ def point_shader(version=None) -> tuple[str, bool]:
     if _v(version) >= POINT_SHADER:
         return "POINT_UNIFORM_COLOR", True
     return "UNIFORM_COLOR", False
+
+
+def path_options(options=(), version=None) -> set[str]:
+    """``options`` of a ``FILE_PATH``/``DIR_PATH`` StringProperty that takes blend-relative ``//``
+    paths on every version (FaceCap stores paths relative to the saved .blend; they are resolved
+    with ``bpy.path.abspath`` where they are used)."""
+    out = set(options)
+    if _v(version) >= BLEND_RELATIVE_OPTION:
+        out.add("PATH_SUPPORTS_BLEND_RELATIVE")
+    return out

@@ -117,7 +117,9 @@ def draw_rig(layout, context):
         col.label(text="Enter Edit Mode and select a vertex", icon="INFO")
     box = layout.box()
     box.label(text="Actor: the rig fitted to the performer's face")
-    box.operator("facecap.fit_actor", text="Fit Actor…", icon="USER")
+    row = box.row(align=True)
+    row.operator("facecap.fit_actor", text="Fit Actor…", icon="USER")
+    row.operator("facecap.fit_actor_scan", text="Fit Actor to Scan…", icon="MESH_DATA")
 
 
 def draw_landmarks(layout, context):
@@ -206,7 +208,9 @@ def draw_prior(layout, context):
     box = layout.box()
     box.prop(s, "prior_source")
     if s.prior_source != "ACTIONS":
-        box.prop(s, "prior_inputs")
+        row = box.row(align=True)
+        row.prop(s, "prior_inputs")
+        row.operator("facecap.choose_prior_inputs", text="", icon="FILEBROWSER")
     if s.prior_source == "MARKERS":
         box.prop(s, "marker_map_path")
     box.operator("facecap.train_prior", icon="OUTLINER_DATA_POINTCLOUD")

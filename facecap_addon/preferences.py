@@ -9,6 +9,7 @@ import os
 import bpy
 from bpy.props import StringProperty
 
+from .compat import path_options
 from .registration import classes_factory
 from solver.dependencies import dependency_report
 from solver.landmarks.detectors import DLIB_MODEL_ENV
@@ -30,7 +31,7 @@ class FACECAP_AP_preferences(bpy.types.AddonPreferences):
     bl_idname = ADDON_ID
 
     dlib_model: StringProperty(
-        name="dlib 68-Point Model", subtype="FILE_PATH", update=_apply_dlib_model,
+        name="dlib 68-Point Model", subtype="FILE_PATH", options=path_options(), update=_apply_dlib_model,
         description="Your shape_predictor_68_face_landmarks.dat for the dlib landmark source (trained on "
                     "iBUG 300-W: licensed for NON-COMMERCIAL use only); empty: the bundled one, if any")
 

@@ -8,8 +8,9 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
+from .compat import path_options
 from .registration import classes_factory, remove_pointer
-from solver.options import CHOICES, OPTIONS, default, description, field_type
+from solver.options import CHOICES, OPTIONS, blender_description, default, field_type
 from solver.evaluation.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX
 
 # Display names of the capture options' choices (the values themselves are the solver's:
@@ -48,8 +49,7 @@ def option_property(opt):
     ``solver.options``)."""
     field = opt.field
     kind, value = field_type(field), default(field)
-    desc = description(field) + (f" ({opt.unit})" if opt.unit else "")
-    common = dict(name=opt.blender_label, description=desc)
+    common = dict(name=opt.blender_label, description=blender_description(field))
     if field in CHOICES:
         return EnumProperty(items=ENUM_ITEMS[field], default=value, **common)
     if kind is bool:
@@ -66,8 +66,9 @@ def option_property(opt):
     return FloatProperty(default=value, precision=precision, **limits, **common)
 
 
-def _is_mesh(_self, obj) -> bool:
-    return obj.type == "MESH"
+def _is_rig(_self, obj) -> bool:
+    """Only meshes with shape keys can be picked as the face rig."""
+    return obj.type == "MESH" and obj.data.shape_keys is not None
 
 
 def _is_camera(_self, obj) -> bool:
@@ -140,15 +141,16 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     take_name: StringProperty(name="Take", description="Name of the Action / slot to bake into "
                               "(default: the clip's name)")
     # --- rig
-    rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_mesh,
-                                description="Mesh with the expression shape keys to animate")
+    rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_rig,
+                                description="Mesh with the expression shape keys to animate (empty: "
+                                            "the active object, when it is a mesh with shape keys)")
     show_landmark_vertices: BoolProperty(name="Show Landmark Vertices", default=True,
                                          description="Draw the assigned landmark vertices and "
                                                      "their numbers in the 3D View")
     landmark_step: IntProperty(name="Landmark", min=0, max=67, default=0,
                                description="Landmark (iBUG index) the guided assignment is on")
     # --- landmarks (the detector is a capture option, added below)
-    aam_path: StringProperty(name="AAM", subtype="FILE_PATH",
+    aam_path: StringProperty(name="AAM", subtype="FILE_PATH", options=path_options(),
                              description="Active appearance model (.npz) used to refine detections")
     aam_frames: IntProperty(name="Training Frames", default=15, min=2, max=200,
                             description="How many corrected frames train the AAM")
@@ -166,7 +168,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("GUESS", "Guess", "Focal length guessed from the image size"),
         ("MANUAL", "Manual / Calibrated", "The values below (typed in or from calibration)"),
         ("FILE", "File", "A camera JSON file")])
-    camera_path: StringProperty(name="Camera File", subtype="FILE_PATH",
+    camera_path: StringProperty(name="Camera File", subtype="FILE_PATH", options=path_options(),
                                 description="Camera JSON {fx, fy, cx, cy, width, height[, dist]} in pixels "
                                             "(write one with 'python -m solver calibrate')")
     fx: FloatProperty(name="fx (px)", default=0.0, min=0.0, description="Focal length along x, in pixels")
@@ -196,18 +198,20 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     calib_views: IntProperty(name="Views Used", default=0,
                              description="Checkerboard views the last calibration used")
     # --- prior
-    prior_path: StringProperty(name="Prior", subtype="FILE_PATH",
+    prior_path: StringProperty(name="Prior", subtype="FILE_PATH", options=path_options(),
                                description="Trained 3D spatial prior (.npz), kept with the .blend")
     prior_source: EnumProperty(name="Train From", default="LIVELINK",
                                description="What capture data the prior is trained on", items=[
         ("LIVELINK", "Live Link Face CSV", "ARKit captures exported by Live Link Face"),
         ("ACTIONS", "Shape-Key Actions", "Existing shape-key animation in this file"),
-        ("MARKERS", "Marker Files", "Optical facial marker captures (CSV)")])
-    prior_inputs: StringProperty(name="Files", subtype="FILE_PATH",
-                                 description="A file or a folder of files to train the prior from; "
-                                             "several paths separated by ';'")
+        ("MARKERS", "Marker Files", "Optical facial marker captures (CSV or C3D)")])
+    # several paths in one text (not a FILE_PATH: its file browser would replace them with one file)
+    prior_inputs: StringProperty(name="Files",
+                                 description="Capture files or folders (searched with their sub-folders) "
+                                             "to train the prior from, separated by ';' (the file button "
+                                             "picks several files at once)")
     marker_map_path: StringProperty(
-        name="Marker Map", subtype="FILE_PATH",
+        name="Marker Map", subtype="FILE_PATH", options=path_options(),
         description="JSON {marker name: vertex index} for marker files (empty: place markers by "
                     "their iBUG landmark equivalents, AnimFace names)")
     prior_summary: StringProperty(name="Prior Summary", default="",
@@ -248,7 +252,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("ACTION", "Rig Action", "The Take Action on the face rig (a solve, an import, hand animation)"),
         ("FILE", "CSV File", "A Live Link Face CSV or a facecap weights CSV")],
         description="Where the take to retarget comes from")
-    retarget_file: StringProperty(name="Take File", subtype="FILE_PATH",
+    retarget_file: StringProperty(name="Take File", subtype="FILE_PATH", options=path_options(),
                                   description="Live Link Face CSV or facecap weights CSV to retarget")
     # --- status (written by the operators, shown read-only)
     status: StringProperty(name="Status", default="", description="What the last FaceCap job did")
@@ -273,7 +277,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
                                                "previous solved frame, in rig units (cm for ICT)")
     # --- landmark file source
     landmark_file: StringProperty(
-        name="Landmark File", subtype="FILE_PATH",
+        name="Landmark File", subtype="FILE_PATH", options=path_options(),
         description="68-point landmarks tracked elsewhere (facecap or OpenFace CSV, iBUG .pts, JSON) to load "
                     "into the clip's tracks instead of detecting")
 

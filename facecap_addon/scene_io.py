@@ -364,7 +364,7 @@ def camera_advice(scene, cam_obj, cam) -> str:
     r = scene.render
     rw, rh = r.resolution_x * r.pixel_aspect_x, r.resolution_y * r.pixel_aspect_y
     notes = []
-    if abs(rw / rh - cam.width / (cam.height * cam.fx / cam.fy)) > 1e-3:
+    if abs(rw / rh - cam.width / (cam.height * cam.fy / cam.fx)) > 1e-3:     # as set_scene sets it
         notes.append(f"the render size is {r.resolution_x}×{r.resolution_y}, the video's {cam.width}×{cam.height}: "
                      "the overlay lines up only at the video's shape")
     if scene.camera is not cam_obj:

@@ -23,8 +23,9 @@ from solver.take import build_prior
 
 from .. import actor_io, scene_io
 from ..settings import capture_settings
+from ..compat import path_options
 from .common import (StepJob, StepOperator, abspath, clip, make_active, poll_all, rig_object, settings,
-                     why_busy, why_no_landmark_vertices)
+                     why_busy, why_no_landmark_vertices, why_no_tracks)
 from .prior import prior_file
 from .solve import no_prior_warning
 
@@ -134,12 +135,12 @@ def _scan_work(rig, scan_path: str, scan_landmarks_path: str, scan_units: str):
     return lambda progress: actor_from_scan(rig, scan, landmarks, face, units, progress=progress)
 
 
-class FACECAP_OT_fit_actor(StepOperator, bpy.types.Operator):
-    """Fit the rig to the performer's face (clip landmarks or a neutral scan) as a new rig object (Esc cancels)"""
+class _FitActor(StepOperator):
+    """What both Fit Actor buttons share: the dialog, the options, the job."""
 
-    bl_idname = "facecap.fit_actor"
-    bl_label = "Fit Actor"
     bl_options = {"REGISTER", "UNDO"}
+    #: The source this button always fits from (None: the ``source`` property).
+    fixed_source: str | None = None
 
     source: EnumProperty(name="From", default="CLIP", description="What the actor's face is fitted to", items=[
         ("CLIP", "Clip Landmarks", "The loaded clip's 68 landmark tracks (a few seconds with some head rotation)"),
@@ -148,10 +149,10 @@ class FACECAP_OT_fit_actor(StepOperator, bpy.types.Operator):
         name="Neutral Frames", default="",
         description="Optional clip frames where the face is neutral, e.g. '1, 40-42' (they help tell "
                     "face shape from a held expression; empty: none)")
-    scan_path: StringProperty(name="Scan", subtype="FILE_PATH",
+    scan_path: StringProperty(name="Scan", subtype="FILE_PATH", options=path_options(),
                               description="The neutral scan as an OBJ mesh (any topology and units)")
     scan_landmarks_path: StringProperty(
-        name="Scan Landmarks", subtype="FILE_PATH",
+        name="Scan Landmarks", subtype="FILE_PATH", options=path_options(),
         description="The scan's 68 iBUG landmarks: menpo .ljson, or a JSON list of 68 points or of "
                     "68 scan vertex indices")
     scan_units: EnumProperty(name="Scan Units", default="AUTO", items=UNITS,
@@ -159,14 +160,12 @@ class FACECAP_OT_fit_actor(StepOperator, bpy.types.Operator):
     use_for_capture: BoolProperty(name="Use for Capture", default=True,
                                   description="Make the new actor object the Face Rig that Solve animates")
 
-    @classmethod
-    def poll(cls, context):
-        return poll_all(cls, context, why_busy, why_no_landmark_vertices)
-
     def draw(self, context):
         layout = self.layout
-        layout.prop(self, "source", expand=True)
-        if self.source == "CLIP":
+        source = self.fixed_source or self.source
+        if self.fixed_source is None:
+            layout.prop(self, "source", expand=True)
+        if source == "CLIP":
             layout.prop(self, "neutral_frames")
         else:
             layout.prop(self, "scan_path")
@@ -178,7 +177,7 @@ class FACECAP_OT_fit_actor(StepOperator, bpy.types.Operator):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         self._after_dialog = True            # the dialog's OK calls execute: run modal from there
-        return context.window_manager.invoke_props_dialog(self, width=420, title="Fit Actor",
+        return context.window_manager.invoke_props_dialog(self, width=420, title=self.bl_label,
                                                           confirm_text="Fit")
 
     def execute(self, context):
@@ -188,8 +187,34 @@ class FACECAP_OT_fit_actor(StepOperator, bpy.types.Operator):
         return StepOperator.execute(self, context)
 
     def make_job(self, context) -> StepJob:
-        return make_actor_job(context, self.source, self.neutral_frames, self.scan_path,
+        return make_actor_job(context, self.fixed_source or self.source, self.neutral_frames, self.scan_path,
                               self.scan_landmarks_path, self.scan_units, self.use_for_capture, self)
 
 
-CLASSES = (FACECAP_OT_fit_actor,)
+class FACECAP_OT_fit_actor(_FitActor, bpy.types.Operator):
+    """Fit the rig to the performer's face seen in the clip's landmark tracks, as a new rig object
+    (Esc cancels)"""
+
+    bl_idname = "facecap.fit_actor"
+    bl_label = "Fit Actor"
+
+    @classmethod
+    def poll(cls, context):
+        # the clip's tracks are needed (From: Neutral Scan has its own button, which does not need them)
+        return poll_all(cls, context, why_busy, why_no_landmark_vertices, why_no_tracks)
+
+
+class FACECAP_OT_fit_actor_scan(_FitActor, bpy.types.Operator):
+    """Fit the rig to a 3D scan of the performer's neutral face (OBJ + its 68 landmarks), as a new
+    rig object (Esc cancels)"""
+
+    bl_idname = "facecap.fit_actor_scan"
+    bl_label = "Fit Actor to Scan"
+    fixed_source = "SCAN"
+
+    @classmethod
+    def poll(cls, context):
+        return poll_all(cls, context, why_busy, why_no_landmark_vertices)
+
+
+CLASSES = (FACECAP_OT_fit_actor, FACECAP_OT_fit_actor_scan)

@@ -65,14 +65,12 @@ def abspath(path: str) -> str:
 
 
 def rig_object(context) -> bpy.types.Object:
-    obj = settings(context).rig_object
-    if obj is None:
-        act = context.active_object
-        if act is not None and act.type == "MESH":
-            obj = act
-    if obj is None:
-        raise RigError("no face rig chosen: pick a mesh with shape keys in FaceCap ▸ Rig")
-    return obj
+    """The face rig: the chosen Face Rig, else the active mesh when it has shape keys; a
+    :class:`RigError` saying what to pick otherwise (never another type of object)."""
+    reason = why_no_rig(context)
+    if reason:
+        raise RigError(reason[0].lower() + reason[1:])
+    return _rig_candidate(context)
 
 
 def clip(context) -> bpy.types.MovieClip:
@@ -108,13 +106,16 @@ def output_path(op, context, chosen: str, name: str) -> str:
     return path
 
 
-def invoke_with_file_browser(op, context, chosen: str) -> set:
-    """``invoke`` of an operator that writes a file: ask where when it has nowhere to go yet
-    (no path chosen and an unsaved .blend), else run at once."""
+def invoke_with_file_browser(op, context, chosen: str, name: str) -> set:
+    """``invoke`` of an operator (an ``ExportHelper``) that writes a file: ask where, in the file
+    browser offering ``name``, when it has nowhere to go yet (no path chosen and an unsaved .blend),
+    else run at once."""
+    from bpy_extras.io_utils import ExportHelper
+
     if abspath(op.filepath) or abspath(chosen) or bpy.data.filepath:
         return op.execute(context)
-    context.window_manager.fileselect_add(op)
-    return {"RUNNING_MODAL"}
+    op.filepath = name
+    return ExportHelper.invoke(op, context, None)
 
 
 # ======================================================================== step jobs
@@ -239,20 +240,29 @@ def why_no_clip(context) -> str:
 
 
 def _rig_candidate(context):
+    """The chosen Face Rig (whatever it is), else the active object if it is a rig: only a mesh
+    with shape keys is taken unasked (not the default Cube)."""
+    from .. import rig_io
+
     obj = settings(context).rig_object
-    if obj is None and context.active_object is not None and context.active_object.type == "MESH":
+    if obj is None and rig_io.shape_key_names(context.active_object):
         obj = context.active_object
     return obj
 
 
-def why_no_rig(context, shape_keys: bool = True) -> str:
+def why_no_rig(context) -> str:
+    """"" when there is a face rig (a mesh with shape keys), else what to pick."""
     from .. import rig_io
 
     obj = _rig_candidate(context)
     if obj is None:
-        return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (or Import OBJ Set)"
-    if shape_keys and not rig_io.shape_key_names(obj):
-        return f"{obj.name} has no shape keys: add expression shape keys or use Import OBJ Set"
+        return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (a mesh with shape keys), or Import OBJ Set"
+    if obj.type != "MESH":
+        return (f"{obj.name} is a {obj.type.lower()}, not a mesh: pick the face rig (a mesh with shape keys) "
+                "in FaceCap ▸ Rig ▸ Face Rig")
+    if not rig_io.shape_key_names(obj):
+        return (f"{obj.name} has no shape keys: pick the face rig (a mesh with expression shape keys) in "
+                "FaceCap ▸ Rig ▸ Face Rig, or Import OBJ Set")
     return ""
 
 
@@ -283,10 +293,6 @@ def poll_all(cls, context, *checks) -> bool:
             cls.poll_message_set(reason)
             return False
     return True
-
-
-def why_no_rig_mesh(context) -> str:
-    return why_no_rig(context, shape_keys=False)
 
 
 def why_no_tracks(context) -> str:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 from bpy.props import FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
 
 from solver.errors import FacecapError
 from solver.evaluation.evaluate import default_regions
@@ -15,6 +16,7 @@ from solver.evaluation.heatmap import error_colors, nice_vmax
 from solver.evaluation.metrics import weight_vertex_errors
 
 from .. import keyframes, scene_io
+from ..compat import path_options
 from .common import abspath, poll_all, reports_errors, rig_object, why_no_rig
 
 ERROR_LAYER = "FaceCap Error"
@@ -70,7 +72,7 @@ def error_copy(obj, errors: np.ndarray, vmax: float) -> bpy.types.Object:
     return copy
 
 
-class FACECAP_OT_error_heatmap(bpy.types.Operator):
+class FACECAP_OT_error_heatmap(ImportHelper, bpy.types.Operator):
     """Colour a copy of the rig by its per-vertex error against ground-truth weights at the current
     frame (green 0 → red at the scale; grey: outside the face region)"""
 
@@ -78,20 +80,18 @@ class FACECAP_OT_error_heatmap(bpy.types.Operator):
     bl_label = "Error Heat Map"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="Ground Truth", subtype="FILE_PATH",
+    filepath: StringProperty(name="Ground Truth", subtype="FILE_PATH", options=path_options(),
                              description="True weights of the take: a Live Link Face CSV or a facecap weights CSV")
-    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"},
+                                description="Files the file browser lists")
     frame: IntProperty(name="Frame", default=-1, description="Scene frame to evaluate (-1: the current frame)")
     scale_cm: FloatProperty(name="Scale (cm)", default=0.0, min=0.0,
-                            description="Error shown as red, in rig units (cm for ICT); 0: automatic")
+                            description="Error shown as red, in rig units (cm for ICT); leave at 0 to "
+                                        "choose it from the errors")
 
     @classmethod
     def poll(cls, context):
         return poll_all(cls, context, why_no_solved_action)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @reports_errors
     def execute(self, context):

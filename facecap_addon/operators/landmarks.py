@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from solver.landmarks.aam import AAM, select_training_frames
 from solver.errors import FacecapError
@@ -13,6 +14,7 @@ from solver.options import parse_frame_list
 from solver.take import detect_steps
 
 from .. import scene_io
+from ..compat import path_options
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, invoke_with_file_browser, output_path, poll_all, reports_errors, settings, why_busy,
                      why_no_clip, why_no_tracks)
 
@@ -47,20 +49,22 @@ class FACECAP_OT_detect_landmarks(StepOperator, bpy.types.Operator):
         return StepJob(gen, finish, "Detecting landmarks")
 
 
-class FACECAP_OT_train_aam(bpy.types.Operator):
+class FACECAP_OT_train_aam(ExportHelper, bpy.types.Operator):
     """Train an active appearance model from the (corrected) landmark tracks"""
 
     bl_idname = "facecap.train_aam"
     bl_label = "Train AAM"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options={"SKIP_SAVE"},
+    filename_ext = ".npz"
+    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options=path_options({"SKIP_SAVE"}),
                              description="Where to write the AAM .npz (default: the AAM path, or beside "
                                          "the .blend)")
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     def invoke(self, context, event):
-        return invoke_with_file_browser(self, context, settings(context).aam_path)
+        return invoke_with_file_browser(self, context, settings(context).aam_path, "facecap_aam.npz")
 
     @classmethod
     def poll(cls, context):
@@ -102,7 +106,7 @@ class FACECAP_OT_train_aam(bpy.types.Operator):
 
 
 
-class FACECAP_OT_load_landmark_file(bpy.types.Operator):
+class FACECAP_OT_load_landmark_file(ImportHelper, bpy.types.Operator):
     """Load 68-point landmarks tracked elsewhere (facecap or OpenFace CSV, iBUG .pts, JSON) into the
     clip's tracks, to correct and solve like detected ones"""
 
@@ -110,17 +114,15 @@ class FACECAP_OT_load_landmark_file(bpy.types.Operator):
     bl_label = "Load Landmark File"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"},
-                             description="The landmark file (frame numbers 0-based, pixels)")
-    filter_glob: StringProperty(default="*.csv;*.pts;*.json", options={"HIDDEN"})
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options({"SKIP_SAVE"}),
+                             description="The landmark file (frame numbers 0-based, pixels; empty: the "
+                                         "Landmark File chosen before)")
+    filter_glob: StringProperty(default="*.csv;*.pts;*.json", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     @classmethod
     def poll(cls, context):
         return poll_all(cls, context, why_busy, why_no_clip)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @reports_errors
     def execute(self, context):

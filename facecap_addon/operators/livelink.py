@@ -6,10 +6,12 @@ from pathlib import Path
 
 import bpy
 from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from solver.errors import FacecapError
 
 from .. import livelink_io, rig_io
+from ..compat import path_options
 from .common import abspath, reports_errors, rig_object, settings
 
 
@@ -38,7 +40,7 @@ def _default_csv(context, stem: str) -> str:
     return str(Path(bpy.data.filepath).with_name(name)) if bpy.data.filepath else name
 
 
-class FACECAP_OT_import_livelink(bpy.types.Operator):
+class FACECAP_OT_import_livelink(ImportHelper, bpy.types.Operator):
     """Import a Live Link Face CSV take as a new shape-key Action on the face rig, each row at its
     true time (head and eye angles kept as channels of the Action)"""
 
@@ -46,9 +48,10 @@ class FACECAP_OT_import_livelink(bpy.types.Operator):
     bl_label = "Import Live Link Face CSV"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="File", subtype="FILE_PATH",
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options(),
                              description="Live Link Face CSV take (or a facecap weights CSV)")
-    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"},
+                                description="Files the file browser lists")
     action_name: StringProperty(name="Action Name", default="", options={"SKIP_SAVE"},
                                 description="Name of the new Action (empty: the file's name)")
     replace: BoolProperty(name="Replace Existing Action", default=False,
@@ -65,10 +68,6 @@ class FACECAP_OT_import_livelink(bpy.types.Operator):
             cls.poll_message_set(why)
         return obj is not None
 
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
-
     @reports_errors
     def execute(self, context):
         obj = rig_object(context)
@@ -82,7 +81,7 @@ class FACECAP_OT_import_livelink(bpy.types.Operator):
         self.report({"WARNING"} if res.unkeyed else {"INFO"}, res.summary())
 
 
-class FACECAP_OT_export_livelink(bpy.types.Operator):
+class FACECAP_OT_export_livelink(ExportHelper, bpy.types.Operator):
     """Write the Take Action (or the rig's current shape-key Action) as a Live Link Face CSV: the
     app's 63 columns, ARKit names, head and eye angles, the take's own timecodes"""
 
@@ -90,11 +89,11 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
     bl_label = "Export Live Link Face CSV"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(name="File", subtype="FILE_PATH",
+    filename_ext = ".csv"
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options(),
                              description="CSV file to write (replaced atomically)")
-    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
-    check_existing: BoolProperty(default=True, options={"HIDDEN"},
-                                 description="Warn before overwriting a file")
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     @classmethod
     def poll(cls, context):
@@ -110,8 +109,7 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
         if not self.filepath:
             obj = rig_object(context)
             self.filepath = _default_csv(context, take_action(context, obj).name)
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        return ExportHelper.invoke(self, context, event)
 
     @reports_errors
     def execute(self, context):

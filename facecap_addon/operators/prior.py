@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import glob
 import os
 from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, CollectionProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from solver.errors import FacecapError, InputFileError
 from solver.prior.kde import KDEPrior
@@ -17,20 +17,34 @@ from solver.prior.training import collect_training_weights, prior_summary
 
 from .. import keyframes, scene_io
 from ..bake import SOLVED_TAG
+from ..compat import path_options
 from .common import (PACKED_PRIOR_TEXT, abspath, invoke_with_file_browser, output_path,
                      poll_all, reports_errors, rig_object, settings, why_busy, why_no_prior_chosen,
                      why_no_prior_file, why_no_rig)
 
 
-def _split_inputs(text: str, patterns: tuple[str, ...]) -> list[str]:
+#: File types each prior source reads from a folder, and what to call them in a message.
+INPUT_TYPES = {"LIVELINK": ((".csv",), "CSVs"), "MARKERS": ((".csv", ".c3d"), "marker files (CSV or C3D)")}
+
+
+def split_inputs(text: str, source: str) -> list[str]:
+    """The files of the Files field: paths separated by ';' (blend-relative '//' ones too); a
+    folder stands for every file of the source's types in it and its sub-folders (sorted). A
+    folder without any, or a missing file, is an error naming it."""
+    suffixes, what = INPUT_TYPES[source]
     out = []
     for part in [p.strip() for p in text.split(";") if p.strip()]:
         path = abspath(part)
         if os.path.isdir(path):
-            for pat in patterns:
-                out.extend(sorted(glob.glob(os.path.join(path, pat))))
-        else:
+            found = sorted(str(f) for f in Path(path).rglob("*") if f.suffix.lower() in suffixes and f.is_file())
+            if not found:
+                raise InputFileError(f"0 {what} found in {path} (its sub-folders searched too): choose "
+                                     "the folder or the files of the captures in FaceCap ▸ Prior ▸ Files")
+            out.extend(found)
+        elif os.path.isfile(path):
             out.append(path)
+        else:
+            raise InputFileError(f"{path}: no such file or folder (FaceCap ▸ Prior ▸ Files)")
     return out
 
 
@@ -60,7 +74,7 @@ def gather_prior_data(source: str, inputs: str, rig_obj, rig, marker_map: str = 
     """Training weights (T, N) in ``rig``'s shape order from the chosen source (the file reading and
     marker solving are :mod:`solver.prior.training`'s; only the Actions are Blender's)."""
     if source == "LIVELINK":
-        files = _split_inputs(inputs, ("*.csv",))
+        files = split_inputs(inputs, source)
         if not files:
             raise FacecapError("choose Live Link Face CSV files (or a folder of them) in FaceCap ▸ Prior ▸ Files")
         return collect_training_weights(rig, captures=files)
@@ -70,9 +84,10 @@ def gather_prior_data(source: str, inputs: str, rig_obj, rig, marker_map: str = 
             raise FacecapError("no shape-key Actions in this file match the rig's shape keys")
         return collect_training_weights(rig, extra=chunks)
     if source == "MARKERS":
-        files = _split_inputs(inputs, ("*.csv", "*.c3d"))
+        files = split_inputs(inputs, source)
         if not files:
-            raise FacecapError("choose marker capture files (or a folder of them) in FaceCap ▸ Prior ▸ Files")
+            raise FacecapError("choose marker capture files (CSV or C3D, or a folder of them) in "
+                               "FaceCap ▸ Prior ▸ Files")
         return collect_training_weights(rig, markers=files, marker_map=abspath(marker_map) or None)
     raise FacecapError(f"unknown prior source {source!r}")
 
@@ -82,24 +97,27 @@ def summarise_prior(kde) -> tuple[str, int, int]:
     return prior_summary(kde), int(sum(kde.n_clusters_.values())), int(kde.n_frames_)
 
 
-class FACECAP_OT_train_prior(bpy.types.Operator):
+class FACECAP_OT_train_prior(ExportHelper, bpy.types.Operator):
     """Train the 3D spatial prior for the rig from capture data"""
 
     bl_idname = "facecap.train_prior"
     bl_label = "Train Prior"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options={"SKIP_SAVE"},
+    filename_ext = ".npz"
+    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options=path_options({"SKIP_SAVE"}),
                              description="Where to write the prior .npz (default: the Prior path, or "
                                          "beside the .blend)")
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     @classmethod
     def poll(cls, context):
         return poll_all(cls, context, why_busy, why_no_rig)
 
     def invoke(self, context, event):
-        return invoke_with_file_browser(self, context, settings(context).prior_path)
+        name = f"facecap_prior_{bpy.path.clean_name(rig_object(context).name)}.npz"
+        return invoke_with_file_browser(self, context, settings(context).prior_path, name)
 
     @reports_errors
     def execute(self, context):
@@ -196,4 +214,39 @@ class FACECAP_OT_prior_info(bpy.types.Operator):
 
 
 
-CLASSES = (FACECAP_OT_train_prior, FACECAP_OT_pack_prior, FACECAP_OT_prior_info)
+class FACECAP_OT_choose_prior_inputs(ImportHelper, bpy.types.Operator):
+    """Choose the capture files (several at once) or a folder of them (its sub-folders too) to
+    train the prior from"""
+
+    bl_idname = "facecap.choose_prior_inputs"
+    bl_label = "Choose Capture Files"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options=path_options({"HIDDEN", "SKIP_SAVE"}),
+                             description="The file the file browser points at")
+    files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"},
+                              description="The files chosen in the file browser")
+    directory: StringProperty(subtype="DIR_PATH", options=path_options({"HIDDEN", "SKIP_SAVE"}),
+                              description="The folder shown in the file browser")
+    filter_glob: StringProperty(default="*.csv;*.c3d", options={"HIDDEN"},
+                                description="Files the file browser lists")
+    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"},
+                                description="List folders in the file browser")
+
+    @classmethod
+    def poll(cls, context):
+        return poll_all(cls, context, why_busy)
+
+    @reports_errors
+    def execute(self, context):
+        folder = abspath(self.directory) or os.path.dirname(abspath(self.filepath))
+        if not folder:
+            raise FacecapError("choose capture files or a folder in the file browser")
+        names = [f.name for f in self.files if f.name]
+        paths = [os.path.join(folder, n) for n in names] or [folder]   # none selected: the folder
+        keep = (lambda p: bpy.path.relpath(p)) if bpy.data.filepath else (lambda p: p)
+        settings(context).prior_inputs = ";".join(keep(p) for p in paths)
+        self.report({"INFO"}, f"{len(paths)} files chosen" if names else f"the folder {folder} (with its sub-folders)")
+
+
+CLASSES = (FACECAP_OT_train_prior, FACECAP_OT_pack_prior, FACECAP_OT_prior_info, FACECAP_OT_choose_prior_inputs)

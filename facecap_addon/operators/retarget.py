@@ -6,11 +6,13 @@ from pathlib import Path
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from solver.errors import FacecapError
 from solver.retarget.mapping import Mapping, load_mapping
 
 from .. import livelink_io, retarget_io, rig_io
+from ..compat import path_options
 from .common import abspath, reports_errors, rig_object, settings
 from .livelink import rig_or_reason, take_action
 
@@ -121,28 +123,25 @@ class _MappingOperator:
             return False
         return True
 
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
-
-class FACECAP_OT_save_mapping(_MappingOperator, bpy.types.Operator):
+class FACECAP_OT_save_mapping(_MappingOperator, ExportHelper, bpy.types.Operator):
     """Save the active rig's shape mapping and retarget rules (gain, offset, curve, …) as a mapping JSON"""
 
     bl_idname = "facecap.save_mapping"
     bl_label = "Save Mapping"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(name="File", subtype="FILE_PATH", description="Mapping JSON to write")
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
-    check_existing: BoolProperty(default=True, options={"HIDDEN"},
-                                 description="Warn before overwriting a file")
+    filename_ext = ".json"
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options(),
+                             description="Mapping JSON to write")
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     def invoke(self, context, event):
         if not self.filepath:
             name = f"{bpy.path.clean_name(mapping_object(context).name)}_mapping.json"
             self.filepath = str(Path(bpy.data.filepath).with_name(name)) if bpy.data.filepath else name
-        return super().invoke(context, event)
+        return ExportHelper.invoke(self, context, event)
 
     @reports_errors
     def execute(self, context):
@@ -166,15 +165,17 @@ _ONLY_LISTED = dict(name="Only Listed Shape Keys", default=False,
                     description="Switch off the shape keys the mapping does not list (and on those it lists)")
 
 
-class FACECAP_OT_load_mapping(_MappingOperator, bpy.types.Operator):
+class FACECAP_OT_load_mapping(_MappingOperator, ImportHelper, bpy.types.Operator):
     """Load a mapping JSON onto the active rig's mapping rows (sources, gain, offset, curve, range)"""
 
     bl_idname = "facecap.load_mapping"
     bl_label = "Load Mapping"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="File", subtype="FILE_PATH", description="Mapping JSON to read")
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options(),
+                             description="Mapping JSON to read")
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"},
+                                description="Files the file browser lists")
     only_listed: BoolProperty(**_ONLY_LISTED)
 
     @reports_errors

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
 
 from solver.names import ARKIT_NAMES
 from solver.rig import load_landmark_vertices
 
 from .. import rig_io, scene_io
+from ..compat import path_options
 from ..rig_io import RigError
-from .common import (abspath, make_active, poll_all, reports_errors, rig_object, settings, why_busy, why_no_rig,
-                     why_no_rig_mesh)
+from .common import abspath, make_active, poll_all, reports_errors, rig_object, settings, why_busy, why_no_rig
 
 LANDMARK_GROUPS = [
     (range(0, 17), "jaw line, from the face's right ear (image left) round the chin to its left ear"),
@@ -42,7 +45,8 @@ class FACECAP_OT_refresh_mapping(bpy.types.Operator):
     bl_label = "Refresh Shape Mapping"
     bl_options = {"REGISTER", "UNDO"}
 
-    reset: BoolProperty(name="Reset Edits", default=False)
+    reset: BoolProperty(name="Reset Edits", default=False,
+                        description="Forget your edits of the solver names and match every shape key again")
 
     @classmethod
     def poll(cls, context):
@@ -60,16 +64,23 @@ class FACECAP_OT_refresh_mapping(bpy.types.Operator):
                               f"{n_arkit} matched to ARKit names")
 
 
-class FACECAP_OT_import_obj_set(bpy.types.Operator):
+class FACECAP_OT_import_obj_set(ImportHelper, bpy.types.Operator):
     """Import a folder of OBJs (neutral + one per expression) as a mesh with shape keys"""
 
     bl_idname = "facecap.import_obj_set"
     bl_label = "Import OBJ Set"
     bl_options = {"REGISTER", "UNDO"}
 
-    directory: StringProperty(subtype="DIR_PATH")
-    landmark_file: StringProperty(name="Landmark Vertices", subtype="FILE_PATH",
-                                  description="Optional JSON with the 68 landmark vertex indices")
+    filepath: StringProperty(subtype="FILE_PATH", options=path_options({"HIDDEN", "SKIP_SAVE"}),
+                             description="What the file browser points at (the folder is what counts)")
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", options=path_options(),
+                              description="Folder of the OBJ set: the neutral face and one OBJ per "
+                                          "expression (beside it or in expressions/)")
+    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"},
+                                description="List folders in the file browser")
+    landmark_file: StringProperty(name="Landmark Vertices", subtype="FILE_PATH", options=path_options(),
+                                  description="JSON with the 68 landmark vertex indices (empty: the "
+                                              "folder's vertex_indices.json or landmark_vertices.json, if any)")
     scale: FloatProperty(name="Scale", default=0.01, min=1e-6,
                          description="Object scale (0.01: a centimetre rig shown in metres)")
     y_up: BoolProperty(name="Y Up", default=True, description="The OBJs are +Y up (rotate the object)")
@@ -78,39 +89,40 @@ class FACECAP_OT_import_obj_set(bpy.types.Operator):
     def poll(cls, context):
         return poll_all(cls, context, why_busy)
 
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
-
     @reports_errors
     def execute(self, context):
+        from solver.rig import find_landmark_file
+
         folder = abspath(self.directory)
-        lmv = abspath(self.landmark_file) or None
+        if not folder:
+            raise RigError("choose the OBJ set's folder (the neutral OBJ and one OBJ per expression)")
+        lmv = abspath(self.landmark_file) or find_landmark_file(folder)
         obj = rig_io.import_obj_set(folder, lmv, up_axis="Y" if self.y_up else "Z", scale=self.scale)
         make_active(obj, context.view_layer)
         settings(context).rig_object = obj
         scene_io.refresh_mapping(obj)
+        lmv_note = (f"68 landmark vertices from {Path(lmv).name}" if lmv
+                    else "no landmark vertices (FaceCap ▸ Rig ▸ Load Landmark Vertices)")
         self.report({"INFO"}, f"imported {obj.name}: {len(obj.data.vertices)} vertices, "
-                              f"{len(rig_io.shape_key_names(obj))} shape keys")
+                              f"{len(rig_io.shape_key_names(obj))} shape keys, {lmv_note}")
 
 
-class FACECAP_OT_load_landmark_vertices(bpy.types.Operator):
+class FACECAP_OT_load_landmark_vertices(ImportHelper, bpy.types.Operator):
     """Load the 68 landmark vertex indices from a JSON file"""
 
     bl_idname = "facecap.load_landmark_vertices"
     bl_label = "Load Landmark Vertices"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options({"HIDDEN"}),
+                             description="JSON with the rig's 68 landmark vertex indices in iBUG order "
+                                         "(a list, or ICT-FaceKit's vertex_indices.json)")
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     @classmethod
     def poll(cls, context):
-        return poll_all(cls, context, why_no_rig_mesh)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        return poll_all(cls, context, why_no_rig)
 
     @reports_errors
     def execute(self, context):
@@ -144,7 +156,7 @@ class FACECAP_OT_assign_landmark(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return poll_all(cls, context, why_no_rig_mesh)
+        return poll_all(cls, context, why_no_rig)
 
     @reports_errors
     def execute(self, context):
@@ -180,11 +192,12 @@ class FACECAP_OT_landmark_step(bpy.types.Operator):
     bl_label = "Step Landmark"
     bl_options = {"REGISTER", "UNDO"}
 
-    delta: IntProperty(default=1)
+    delta: IntProperty(name="Step", default=1,
+                       description="How many landmarks to move: 1 the next, -1 the previous")
 
     @classmethod
     def poll(cls, context):
-        return poll_all(cls, context, why_no_rig_mesh)
+        return poll_all(cls, context, why_no_rig)
 
     @reports_errors
     def execute(self, context):

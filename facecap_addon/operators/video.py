@@ -4,23 +4,29 @@ from __future__ import annotations
 
 import bpy
 from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
 
 from solver.errors import InputFileError
 
 from .. import scene_io
+from ..compat import path_options
 from .common import abspath, clip, poll_all, reports_errors, settings, why_busy, why_no_clip
 
 
-class FACECAP_OT_load_video(bpy.types.Operator):
+class FACECAP_OT_load_video(ImportHelper, bpy.types.Operator):
     """Load a video as a Movie Clip for FaceCap"""
 
     bl_idname = "facecap.load_video"
     bl_label = "Load Video"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
-    filter_movie: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
-    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
+    filepath: StringProperty(name="Video", subtype="FILE_PATH", options=path_options({"HIDDEN"}),
+                             description="The video of the performance (or the first image of a "
+                                         "numbered image sequence)")
+    filter_movie: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"},
+                               description="List videos in the file browser")
+    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"},
+                                description="List folders in the file browser")
     set_frame_rate: BoolProperty(name="Set Scene Frame Rate", default=False,
                                  description="Change the scene frame rate to the video's")
     set_frame_range: BoolProperty(name="Set Scene Frame Range", default=False,
@@ -29,10 +35,6 @@ class FACECAP_OT_load_video(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         return poll_all(cls, context, why_busy)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @reports_errors
     def execute(self, context):

@@ -230,7 +230,7 @@ def test_fit_actor_from_scan(scan_case):
     rig, face, truth = scan_case["rig"], scan_case["face"], scan_case["truth"]
     obj = rig_object(rig)
     before = snapshot(obj)
-    assert bpy.ops.facecap.fit_actor(source="SCAN", scan_path=str(scan_case["obj_path"]),
+    assert bpy.ops.facecap.fit_actor_scan(scan_path=str(scan_case["obj_path"]),
                                      scan_landmarks_path=str(scan_case["lm_path"]), scan_units="mm",
                                      use_for_capture=False) == {"FINISHED"}
     s = bpy.context.scene.facecap
@@ -256,7 +256,10 @@ def test_fit_actor_from_scan(scan_case):
 def _fails(match, **props):
     n = objects_and_meshes()
     with pytest.raises(RuntimeError, match=match) as info:
-        bpy.ops.facecap.fit_actor(**props)
+        if props.pop("source", "CLIP") == "SCAN":
+            bpy.ops.facecap.fit_actor_scan(**props)
+        else:
+            bpy.ops.facecap.fit_actor(**props)
     assert "internal error" not in str(info.value) and "Traceback" not in str(info.value)
     assert objects_and_meshes() == n
 
@@ -289,8 +292,10 @@ def test_bad_input_from_scan_creates_nothing(scan_case):
     short = folder / "67.json"
     short.write_text(json.dumps(json.loads(scan_case["lm_path"].read_text())[:67]))
     _fails("67 landmarks, expected 68", source="SCAN", scan_path=scan, scan_landmarks_path=str(short))
+    assert not bpy.ops.facecap.fit_actor.poll()            # no clip: only the scan button is there
+    assert bpy.ops.facecap.fit_actor_scan.poll()
     del obj[rig_io.LANDMARK_PROP]
-    assert not bpy.ops.facecap.fit_actor.poll()                       # poll says why
+    assert not bpy.ops.facecap.fit_actor_scan.poll()                  # poll says why
     assert bpy.context.scene.facecap.rig_object == obj
 
 
@@ -373,7 +378,7 @@ def test_fit_actor_from_the_james_scan_onto_ict():
         "face", np.array(json.loads((ict / "vertex_indices.json").read_text())["idx_to_fitting_verts"]))
     obj = rig_object(rig, "ICT")
     before = snapshot(obj)
-    assert bpy.ops.facecap.fit_actor(source="SCAN", scan_path=str(james / "james.obj"),
+    assert bpy.ops.facecap.fit_actor_scan(scan_path=str(james / "james.obj"),
                                      scan_landmarks_path=str(james / "james.ljson")) == {"FINISHED"}
     new = bpy.context.scene.facecap.rig_object
     assert new != obj and new.name == "ICT Actor" and snapshot(obj) == before

@@ -98,7 +98,7 @@ def test_sections_draw(state, tmp_path):
 def test_every_capture_option_is_a_described_property_drawn_in_a_panel():
     """Issue 12: a capture setting reaches the panels through solver.options — each option is a
     property of scene.facecap with the solver's tooltip and default, drawn in some panel."""
-    from solver.options import CHOICES, OPTIONS, default, description
+    from solver.options import CHOICES, OPTIONS, blender_description, default
 
     from facecap_addon.properties import ENUM_ITEMS
 
@@ -111,7 +111,7 @@ def test_every_capture_option_is_a_described_property_drawn_in_a_panel():
     rna = s.bl_rna.properties
     for opt in OPTIONS:
         assert opt.field in drawn, f"option {opt.field} is not drawn in any panel"
-        assert rna[opt.field].description == description(opt.field) + (f" ({opt.unit})" if opt.unit else "")
+        assert rna[opt.field].description == blender_description(opt.field)
         value = default(opt.field)
         assert getattr(s, opt.field) == pytest.approx(opt.none_value if value is None else value)
     for field, choices in CHOICES.items():
@@ -225,3 +225,64 @@ def test_messages_name_real_buttons():
                     f"{path.name}: no button or field at the start of {match.group(2)!r} (in {panel})"
             found += 1
     assert found > 5
+
+
+def _poll_message(op) -> str:
+    """The reason a FaceCap operator's poll gives (what the greyed-out button's tooltip says)."""
+    try:
+        op()
+    except RuntimeError as exc:
+        return str(exc)
+    return ""
+
+
+RIG_OPERATORS = ("load_landmark_vertices", "assign_landmark", "landmark_step", "refresh_mapping",
+                 "train_prior", "fit_actor_scan", "import_livelink", "export_livelink", "error_heatmap")
+#: they also need a video, which their poll asks for first
+CLIP_AND_RIG_OPERATORS = ("solve_bake", "fit_actor")
+
+
+@pytest.mark.parametrize("kind", ["cube", "camera", "empty"])
+def test_only_a_mesh_with_shape_keys_is_taken_as_the_rig(kind):
+    """Issue 17: the active default Cube (a mesh without shape keys) is not taken as the rig, and an
+    object of another type chosen as the Face Rig never reaches an operator: every rig operator is
+    greyed out and says 'pick the face rig'."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    if kind == "cube":
+        bpy.ops.mesh.primitive_cube_add()
+    else:
+        data = bpy.data.cameras.new("Cam") if kind == "camera" else None
+        obj = bpy.data.objects.new("Thing", data)
+        scene.collection.objects.link(obj)
+        bpy.context.view_layer.objects.active = obj
+        scene.facecap.rig_object = obj            # Python can set what the picker would refuse
+    for name in RIG_OPERATORS:
+        op = getattr(bpy.ops.facecap, name)
+        assert not op.poll(), name
+        why = _poll_message(op)
+        assert "pick the face rig" in why.lower(), (name, why)
+        assert "internal error" not in why
+    for name in CLIP_AND_RIG_OPERATORS:
+        assert not getattr(bpy.ops.facecap, name).poll(), name
+    # a mesh with shape keys, made active, is the rig
+    face = rig_io.object_from_rig(make_rig(), "Face")
+    scene.facecap.rig_object = None
+    bpy.context.view_layer.objects.active = face
+    assert bpy.ops.facecap.load_landmark_vertices.poll() and bpy.ops.facecap.landmark_step.poll()
+    from facecap_addon.properties import _is_rig
+
+    cube = bpy.data.objects.new("Cube", bpy.data.meshes.new("Cube"))
+    assert _is_rig(None, face) and not _is_rig(None, cube)     # the Face Rig picker lists rigs only
+
+
+def test_fit_actor_is_greyed_out_without_landmark_tracks(tmp_path):
+    """Issue 17: Fit Actor (from the clip) needs the clip's landmark tracks; the poll says so. The
+    scan button does not need them."""
+    s = ready_scene(tmp_path)
+    assert bpy.ops.facecap.fit_actor.poll()
+    other = bpy.data.movieclips.load(bpy.path.abspath(s.clip.filepath))   # the same video, no tracks
+    s.clip = other
+    assert not bpy.ops.facecap.fit_actor.poll()
+    assert "Detect Landmarks" in _poll_message(bpy.ops.facecap.fit_actor)
+    assert bpy.ops.facecap.fit_actor_scan.poll()
