@@ -9,7 +9,8 @@ from solver.options import OPTIONS
 from . import overlay, rig_io
 from .registration import classes_factory
 from .operators import landmark_description
-from .operators.common import (PACKED_PRIOR_TEXT, why_no_clip, why_no_landmark_vertices, why_no_tracks)
+from .operators.common import (PACKED_PRIOR_TEXT, rig_candidate, why_no_clip, why_no_landmark_vertices,
+                               why_no_tracks)
 from .operators.solve import no_prior_warning
 
 
@@ -78,14 +79,15 @@ def draw_rig(layout, context):
     missing = why_no_landmark_vertices(context)
     status_line(layout, not missing, missing or "Step 2 done: the rig has shape keys and 68 landmark vertices")
     layout.prop(s, "rig_object")
-    obj = s.rig_object
+    obj = rig_candidate(context)           # the chosen rig, else the active mesh with shape keys
     row = layout.row(align=True)
     row.operator("facecap.import_obj_set", icon="IMPORT")
     if obj is None:
         return
+    if s.rig_object is None:
+        layout.label(text=f"Using the active object {obj.name}", icon="INFO")
     if not rig_io.shape_key_names(obj):
-        layout.label(text=f"{obj.name} has no shape keys", icon="ERROR")
-        return
+        return                             # the status line above says what to pick
     box = layout.box()
     box.label(text="Shape Mapping (key → solver name)")
     box.template_list("FACECAP_UL_mapping", "", obj.facecap, "mapping", obj.facecap, "mapping_index", rows=6)

@@ -70,7 +70,7 @@ def rig_object(context) -> bpy.types.Object:
     reason = why_no_rig(context)
     if reason:
         raise RigError(reason[0].lower() + reason[1:])
-    return _rig_candidate(context)
+    return rig_candidate(context)
 
 
 def clip(context) -> bpy.types.MovieClip:
@@ -239,7 +239,7 @@ def why_no_clip(context) -> str:
     return "" if found is not None else "Load a video first: FaceCap ▸ Video ▸ Load Video"
 
 
-def _rig_candidate(context):
+def rig_candidate(context):
     """The chosen Face Rig (whatever it is), else the active object if it is a rig: only a mesh
     with shape keys is taken unasked (not the default Cube)."""
     from .. import rig_io
@@ -254,7 +254,7 @@ def why_no_rig(context) -> str:
     """"" when there is a face rig (a mesh with shape keys), else what to pick."""
     from .. import rig_io
 
-    obj = _rig_candidate(context)
+    obj = rig_candidate(context)
     if obj is None:
         return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (a mesh with shape keys), or Import OBJ Set"
     if obj.type != "MESH":
@@ -272,7 +272,7 @@ def why_no_landmark_vertices(context) -> str:
     reason = why_no_rig(context)
     if reason:
         return reason
-    obj = _rig_candidate(context)
+    obj = rig_candidate(context)
     lmv = rig_io.get_landmark_vertices(obj)
     if lmv is None or (lmv < 0).any():
         done = 0 if lmv is None else int((lmv >= 0).sum())
