@@ -42,7 +42,7 @@ class FACECAP_OT_refresh_mapping(bpy.types.Operator):
     """Match the rig's shape keys to the solver's names (keeps your edits unless reset)"""
 
     bl_idname = "facecap.refresh_mapping"
-    bl_label = "Refresh Shape Mapping"
+    bl_label = "Auto Map Shape Keys"
     bl_options = {"REGISTER", "UNDO"}
 
     reset: BoolProperty(name="Reset Edits", default=False,

@@ -52,6 +52,8 @@ class FakeLayout:
         assert has_poll(cls), f"operator {idname} shown without a poll()"
         assert (cls.__doc__ or "").strip(), f"operator {idname} has no tooltip"
         self.calls.append(("operator", idname))
+        if kw.get("text"):
+            self.calls.append(("button_text", idname, kw["text"]))
         return props
 
     def operator_menu_enum(self, idname, prop, **kw):
@@ -286,3 +288,22 @@ def test_fit_actor_is_greyed_out_without_landmark_tracks(tmp_path):
     assert not bpy.ops.facecap.fit_actor.poll()
     assert "Detect Landmarks" in _poll_message(bpy.ops.facecap.fit_actor)
     assert bpy.ops.facecap.fit_actor_scan.poll()
+
+
+#: Buttons that run an operator in another mode than its name says (the property they set).
+MODE_BUTTONS = {("facecap.refresh_mapping", "Reset"), ("facecap.detect_landmarks", "Re-detect with AAM")}
+
+
+def test_button_texts_agree_with_the_operator_names(tmp_path):
+    """Issue 17 ("Copy Guess to Manual" vs "Guess Intrinsics"): a button's own text is the start of
+    the operator's name (what the tooltip, F3 search and error messages call it)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ready_scene(tmp_path)
+    calls = []
+    for _key, _label, draw, _parent in panels.SECTIONS:
+        draw(FakeLayout(calls), bpy.context)
+    texts = [c[1:] for c in calls if c[0] == "button_text"]
+    assert texts
+    for idname, text in texts:
+        label = operator_class(idname).bl_label
+        assert (idname, text) in MODE_BUTTONS or label.startswith(text.rstrip("…")), (idname, text, label)
