@@ -70,6 +70,9 @@ def run_checks(zip_path: Path, tmp: Path, steps: list[str], video: Path | None =
     report = json.loads(line[6:])
     for name, part in report.items():
         assert "error" not in part, f"step {name} failed:\n{part['error']}"
+    # Blender's exit disables the extension (again, after its atexit handler): never a traceback
+    assert "Exception in module" not in proc.stdout + proc.stderr, proc.stdout[-3000:] + proc.stderr[-3000:]
+    report["_log"] = proc.stdout + proc.stderr
     return report
 
 
@@ -113,6 +116,15 @@ def test_bundled_mediapipe_detects_a_face_in_a_stock_blender(linux_zip, tmp_path
     x0, x1, y0, y1 = detect["points_range"]
     assert 0 <= x0 < x1 <= 640 and 0 <= y0 < y1 <= 360          # single_face.mp4 is 640×360
     assert report["uninstall"] == {"result": ["FINISHED"], "left": False, "enabled": []}
+
+
+def test_a_headless_run_with_the_extension_enabled_exits_without_a_traceback(linux_zip, tmp_path):
+    """Issue 17: installed and enabled, not uninstalled: the run ends with the extension still
+    enabled and Blender's exit unregisters it after FaceCap's own atexit handler did — no
+    "Exception in module unregister() … missing bl_rna" in the log."""
+    report = run_checks(linux_zip, tmp_path, ["install"])
+    assert report["install"]["enabled"] == ["bl_ext.user_default.facecap"]
+    assert "Traceback" not in report["_log"], report["_log"][-3000:]
 
 
 def test_whole_workflow_through_the_operators_in_a_stock_blender(linux_zip, tmp_path):
