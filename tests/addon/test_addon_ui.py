@@ -307,3 +307,17 @@ def test_button_texts_agree_with_the_operator_names(tmp_path):
     for idname, text in texts:
         label = operator_class(idname).bl_label
         assert (idname, text) in MODE_BUTTONS or label.startswith(text.rstrip("…")), (idname, text, label)
+
+
+def test_camera_panel_is_not_done_without_a_video(tmp_path):
+    """Issue 17: the Camera step showed a green check before any video was loaded."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    calls = []
+    panels.draw_camera(FakeLayout(calls), bpy.context)
+    first = next(c for c in calls if c[0] == "label")
+    assert first[2]["icon"] == "ERROR" and "Load Video" in first[2]["text"], first
+    ready_scene(tmp_path)
+    calls = []
+    panels.draw_camera(FakeLayout(calls), bpy.context)
+    first = next(c for c in calls if c[0] == "label")
+    assert first[2]["icon"] == "CHECKMARK", first
