@@ -24,13 +24,13 @@ import sys
 from pathlib import Path
 
 from ..errors import FacecapError
-from . import add_rig_arguments
+from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("fit-actor", help="an actor-specific rig from the take's landmarks or a neutral scan",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_rig_arguments(p, rig_help="the template rig: OBJ-set folder or rig .npz")
+    add_rig_arguments(p, finds_landmarks=True, rig_help="the template rig: OBJ-set folder or rig .npz")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="the take's landmark file (facecap/OpenFace CSV, .pts, JSON)")
     src.add_argument("--scan", help="a neutral 3D scan of the performer (OBJ, any topology and units)")
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = [p for p in (args.rig, args.landmark_vertices, args.landmarks, args.scan, args.scan_landmarks,
                           args.camera, args.prior) if p]
     _check_out(args.out, inputs)
-    rig = load_rig(args.rig, args.landmark_vertices)
+    rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
     if rig.landmark_vertices is None:
         raise FacecapError(f"{args.rig}: the rig has no landmark vertices; pass --landmark-vertices FILE")
     actor, report = _from_scan(args, rig) if args.scan else _from_landmarks(args, rig)

@@ -26,13 +26,13 @@ import numpy as np
 
 from ..errors import FacecapError, one_line
 from ..options import add_arguments, given_options, settings_from_args
-from . import add_rig_arguments
+from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="solve blendshape weights + head pose from landmarks or a video",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_rig_arguments(p)
+    add_rig_arguments(p, finds_landmarks=True)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="landmark file (solver CSV frame,time,x0,y0,…; OpenFace CSV; .pts; JSON)")
     src.add_argument("--video", help="video file or image folder: detect landmarks first")
@@ -58,16 +58,11 @@ def register(subparsers) -> None:
 
 
 def _load_rig(args):
-    from ..rig import find_landmark_file, load_rig
+    from ..rig import load_rig
 
     from ..validate import check_rig_for_solving
 
-    landmarks = args.landmark_vertices
-    if landmarks is None and find_landmark_file(args.rig) is not None:
-        landmarks = find_landmark_file(args.rig)        # e.g. ICT-FaceKit's vertex_indices.json
-        if not args.quiet:
-            print(f"landmark vertices: {landmarks} (in the rig folder; --landmark-vertices to choose others)")
-    rig = load_rig(args.rig, landmarks)
+    rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
     check_rig_for_solving(rig, args.rig)
     return rig
 
