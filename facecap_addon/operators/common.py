@@ -258,8 +258,8 @@ def why_no_rig(context) -> str:
     if obj is None:
         return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (a mesh with shape keys), or Import OBJ Set"
     if obj.type != "MESH":
-        return (f"{obj.name} is a {obj.type.lower()}, not a mesh: pick the face rig (a mesh with shape keys) "
-                "in FaceCap ▸ Rig ▸ Face Rig")
+        return (f"{obj.name} is not a mesh (its type: {obj.type.lower()}): pick the face rig (a mesh with "
+                "shape keys) in FaceCap ▸ Rig ▸ Face Rig")
     if not rig_io.shape_key_names(obj):
         return (f"{obj.name} has no shape keys: pick the face rig (a mesh with expression shape keys) in "
                 "FaceCap ▸ Rig ▸ Face Rig, or Import OBJ Set")
