@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -56,7 +57,8 @@ def test_enabled_as_an_add_on_exits_without_a_traceback(tmp_path):
         mod = addon_utils.enable("facecap_addon", default_set=True, handle_error=None)
         print("ENABLED", mod is not None and "facecap_addon" in bpy.context.preferences.addons)
     """))
-    env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env.update(PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True,
                          text=True, timeout=300)
     out = run.stdout + run.stderr
