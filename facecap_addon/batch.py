@@ -120,7 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also key the weights as ARKit-named custom properties of an empty 'FaceCap "
                          "Controls' ('FaceCap Controls <rig>' with several rigs) for drivers")
     ap.add_argument("--match-scene", action="store_true",
-                    help="set the scene frame rate and range from the first video (a new scene, "
+                    help="set the scene frame rate, range and render resolution from the first video, "
+                         "and with --head-pose make the FaceCap camera the scene camera (a new scene, "
                          "made when no --blend is given, always takes them)")
     ap.add_argument("--no-clips", action="store_true", help="do not add the videos as Movie Clips")
     ap.add_argument("--no-quality", action="store_true",
@@ -382,7 +383,9 @@ def run(args) -> int:
             obj = _solve_target(args, scene, obj, keys, result, take_name)
             cam_obj = None
             if args.head_pose != "none":
-                cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
+                # the scene's camera and render size only where the scene takes the video's settings
+                cam_obj = scene_io.setup_blender_camera(scene, camera, clip,
+                                                        set_scene=args.match_scene or new_scene)
             controls = None
             if args.controls:
                 controls = CONTROLS_NAME if len(rigs) == 1 else f"{CONTROLS_NAME} {obj.name}"

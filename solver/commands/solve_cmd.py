@@ -28,13 +28,13 @@ import numpy as np
 from ..errors import FacecapError, one_line
 from ..options import add_arguments, given_options, settings_from_args
 from ..retarget.livelink import add_llf_fps_argument
-from . import add_rig_arguments
+from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="solve blendshape weights + head pose from landmarks or a video",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_rig_arguments(p)
+    add_rig_arguments(p, finds_landmarks=True)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="landmark file (solver CSV frame,time,x0,y0,…; OpenFace CSV; .pts; JSON)")
     src.add_argument("--video", help="video file or image folder: detect landmarks first")
@@ -65,7 +65,7 @@ def _load_rig(args):
 
     from ..validate import check_rig_for_solving
 
-    rig = load_rig(args.rig, args.landmark_vertices)
+    rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
     check_rig_for_solving(rig, args.rig)
     return rig
 
