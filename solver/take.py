@@ -44,7 +44,12 @@ class TakeSource:
 
     ``frames`` yields ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker
     smooths them); ``total`` is the frame count (an estimate for some videos; 0 = unknown);
-    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages.
+    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages;
+    ``eyes`` maps frame indices to their iris centres (2, 3) (:mod:`solver.landmarks.eyes`), or is
+    None when the take has none. For a video it is filled as ``frames`` is iterated (a frame's
+    entry exists once that frame has been yielded), so the frame tuples stay ``(frame, time, points)``.
+    ``lens_frames``: frame indices where the performer looks into the lens (the gaze's zero;
+    None: the take's median, :func:`solver.tracking.gaze.calibration_offset`).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -52,6 +57,8 @@ class TakeSource:
     image_size: tuple[int, int] | None = None
     fps: float | None = None
     label: str = "take"
+    eyes: dict[int, np.ndarray] | None = None
+    lens_frames: list[int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -63,7 +70,8 @@ class TakeSource:
         check_track(track, label)
         if len(track) and track.lost.all():
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
-        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label)
+        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label,
+                   track.eyes_by_frame())
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -84,14 +92,16 @@ class TakeSource:
         return cls(gen(), len(points), image_size, fps or estimate_fps(times), label)
 
     @classmethod
-    def from_video(cls, path, detector: str = "dlib", aam=None) -> "TakeSource":
-        """A take whose landmarks are detected frame by frame from a video or image folder."""
+    def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True) -> "TakeSource":
+        """A take whose landmarks are detected frame by frame from a video or image folder; with
+        ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib)."""
         from .landmarks.detectors import _load_aam, iter_video_landmarks  # imported only when a video is solved
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
-        return cls(iter_video_landmarks(path, detector=detector, aam=aam), int(reader.frame_count),
-                   (int(reader.width), int(reader.height)), float(reader.fps), str(path))
+        found: dict[int, np.ndarray] | None = {} if eyes else None
+        return cls(iter_video_landmarks(path, detector=detector, aam=aam, eyes_out=found), int(reader.frame_count),
+                   (int(reader.width), int(reader.height)), float(reader.fps), str(path), found)
 
 
 def open_video_checked(path):
@@ -104,11 +114,12 @@ def open_video_checked(path):
     return reader
 
 
-def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
-    """Detect landmarks on every frame, as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
-    from .landmarks.io import LandmarkTrack
+def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1, eyes: bool = True):
+    """Detect landmarks (and, with ``eyes``, iris centres) on every frame, as steps →
+    :class:`~solver.landmarks.io.LandmarkTrack`."""
+    from .landmarks.io import LandmarkTrack, eyes_rows
 
-    take = TakeSource.from_video(video_path, detector, aam)
+    take = TakeSource.from_video(video_path, detector, aam, eyes=eyes)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -119,7 +130,9 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
     if not frames:
         raise InputFileError(f"{video_path}: no frames decoded")
     w, h = take.image_size
-    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path))
+    eye_rows = None if take.eyes is None else eyes_rows(frames, take.eyes)
+    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path),
+                         eyes=eye_rows)
 
 
 def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:

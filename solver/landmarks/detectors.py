@@ -96,6 +96,7 @@ class MediaPipeSource(LandmarkSource):
         self._W: np.ndarray | None = None  # loaded on first use (raw_points does not need it)
         self._mesh = None
         self.last_box_: np.ndarray | None = None
+        self.last_raw_: np.ndarray | None = None   # the last frame's 478 points (its iris centres)
         self.counts = {"lost": 0}
 
     @property
@@ -131,10 +132,17 @@ class MediaPipeSource(LandmarkSource):
         if image is None:
             raise FacecapError("the mediapipe landmark source needs the frame image")
         pts = self.raw_points(image)
+        self.last_raw_ = pts
         if pts is None:
             self.counts["lost"] += 1
             return None
         return self.W_[:, : pts.shape[0]] @ pts
+
+    def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+        """The iris centres of MediaPipe's refined mesh (points 468 and 473), closed eyes dropped."""
+        from .eyes import eyes_from_mediapipe, no_eyes
+
+        return no_eyes() if self.last_raw_ is None else eyes_from_mediapipe(self.last_raw_, points)
 
     def reset(self) -> None:
         self.close()
@@ -162,10 +170,18 @@ class FileSource(LandmarkSource):
         self.path = Path(path)
         self.track_ = read_landmarks(self.path)
         self._row = {int(f): i for i, f in enumerate(self.track_.frames)}
+        self._last: int | None = None
 
     def process(self, image: np.ndarray | None = None, index: int = 0) -> np.ndarray | None:
         i = self._row.get(int(index))
+        self._last = i
         return None if i is None else self.track_.get(i)
+
+    def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+        """The file's iris columns for the frame just read; without them, located in the image."""
+        if self.track_.eyes is not None and self._last is not None:
+            return self.track_.eyes[self._last].copy()
+        return super().eyes(image, points)
 
 
 # -------------------------------------------------------------------------------------- factory
@@ -198,6 +214,7 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
                          aam=None, *, fps: float | None = None, limit: int | None = None,
                          threads: int | None = None, detector_options: dict | None = None,
                          landmarks_path: str | os.PathLike | None = None,
+                         eyes_out: dict | None = None,
                          ) -> Iterator[tuple[int, float, np.ndarray | None]]:
     """Yield ``(frame_index, time_s, points (68, 2) | None)`` for every frame (raw, unsmoothed).
 
@@ -210,6 +227,9 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
         limit: stop after this many frames.
         threads: FFmpeg decoding threads.
         detector_options: keyword arguments for the source (e.g. ``{"cnn_fallback": False}``).
+        eyes_out: a dict to fill with ``frame_index → eyes (2, 3)`` (iris centres, see
+            :meth:`LandmarkSource.eyes`) for every frame with landmarks, each before its frame is
+            yielded; None: eyes are not looked for (no cost).
     """
     from .video import open_video
 
@@ -224,6 +244,8 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
             points = source.process(frame.image, frame.index)
             if points is not None and refiner is not None:
                 points = np.asarray(refiner.refine(frame.image, points), dtype=np.float64)
+            if eyes_out is not None and points is not None:
+                eyes_out[frame.index] = source.eyes(frame.image, points)
             yield frame.index, frame.time, points
     finally:
         source.close()

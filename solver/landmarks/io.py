@@ -5,6 +5,9 @@ Formats (detected from the file's content, not only its extension):
 * **solver CSV** — header ``frame,time,x0,y0,…,x67,y67``; pixel coordinates, 0-based (the centre of the
   top-left pixel is (0, 0)); a lost frame has ``frame`` and ``time`` and 136 empty cells. An optional
   first line ``# width=640 height=360`` records the image size (lines starting with ``#`` are comments).
+  Optionally six more columns ``iris_rx,iris_ry,iris_rc,iris_lx,iris_ly,iris_lc``: the iris / pupil
+  centre and its confidence of the performer's right and left eye (:mod:`solver.landmarks.eyes`;
+  empty cells = no centre). Files without them read as before (no eyes).
 * **OpenFace 2.0 CSV** (``FeatureExtraction`` output) — columns ``frame, face_id, timestamp, confidence,
   success, …, x_0…x_67, y_0…y_67, …`` (names may have leading spaces). OpenFace numbers frames from 1;
   they are converted to 0-based. Rows with ``success`` = 0 become lost frames. With several faces the
@@ -12,7 +15,8 @@ Formats (detected from the file's content, not only its extension):
 * **iBUG .pts** — ``version: 1`` / ``n_points: 68`` / ``{`` / 68 lines ``x y`` / ``}``, 1-based pixel
   coordinates (converted to 0-based). One frame.
 * **JSON** — ``{"format": "facecap-landmarks", "version": 1, "width": W, "height": H,
-  "frames": [{"frame": 0, "time": 0.0, "points": [[x, y], …] or null}, …]}``; also accepted: a bare list
+  "frames": [{"frame": 0, "time": 0.0, "points": [[x, y], …] or null}, …]}``, each frame optionally
+  with ``"eyes": [[x, y, confidence] or null, [x, y, confidence] or null]`` (right, left eye); also accepted: a bare list
   of 68 ``[x, y]`` pairs or ``{"points": [[x, y], …]}`` (one frame, 0-based).
 
 :func:`read_landmarks` ends in :func:`check_track` (frames and times increasing,
@@ -38,6 +42,8 @@ from ..fileio import atomic_open, atomic_write_text
 
 N_POINTS = 68
 SOLVER_COLUMNS = ["frame", "time"] + [f"{a}{i}" for i in range(N_POINTS) for a in ("x", "y")]
+#: Optional iris-centre columns after the landmarks: x, y, confidence of the right, then the left eye.
+IRIS_COLUMNS = [f"iris_{e}{a}" for e in ("r", "l") for a in ("x", "y", "c")]
 JSON_FORMAT = "facecap-landmarks"
 #: Bounds of a track's frame indices (11 days at 1000 fps) and image sides.
 MAX_FRAME_INDEX = 10**9
@@ -53,6 +59,9 @@ class LandmarkTrack:
         times: (T,) float64 timestamps in seconds.
         points: (T, 68, 2) float64 pixel coordinates (0-based); a lost frame is a row of NaN.
         width, height: image size in pixels when known, else None.
+        eyes: (T, 2, 3) iris centres ``x, y, confidence`` of the performer's right and left eye
+            (:mod:`solver.landmarks.eyes`; NaN rows where an eye has none), or None when the source
+            gave no eyes.
     """
 
     frames: np.ndarray
@@ -61,6 +70,7 @@ class LandmarkTrack:
     width: int | None = None
     height: int | None = None
     source: str | None = field(default=None, compare=False)
+    eyes: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=np.float64).reshape(-1, N_POINTS, 2)
@@ -73,6 +83,23 @@ class LandmarkTrack:
         # A frame is either fully present or fully lost: partial NaN rows are normalised to lost.
         partial = np.isnan(self.points).any(axis=(1, 2))
         self.points[partial] = np.nan
+        if self.eyes is not None:
+            self.eyes = np.array(self.eyes, dtype=np.float64).reshape(-1, 2, 3)
+            if self.eyes.shape[0] != n:
+                raise ValueError(f"LandmarkTrack: {n} point frames but {self.eyes.shape[0]} eye rows")
+            self.eyes[partial] = np.nan
+            self.eyes[np.isnan(self.eyes).any(axis=2)] = np.nan
+
+    def get_eyes(self, i: int) -> np.ndarray | None:
+        """Eyes (2, 3) of the i-th row (NaN rows for eyes without a centre), or None without eyes."""
+        return None if self.eyes is None else self.eyes[i].copy()
+
+    def eyes_by_frame(self) -> dict[int, np.ndarray] | None:
+        """Frame index → eyes (2, 3) for rows with at least one eye, or None without eyes."""
+        if self.eyes is None:
+            return None
+        seen = np.isfinite(self.eyes[:, :, 0]).any(axis=1)
+        return {int(self.frames[i]): self.eyes[i].copy() for i in np.flatnonzero(seen)}
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -101,8 +128,10 @@ class LandmarkTrack:
 
     @classmethod
     def from_frames(cls, items: Iterable[tuple[int, float, np.ndarray | None]],
-                    width: int | None = None, height: int | None = None) -> "LandmarkTrack":
-        """Build from ``(frame, time, points or None)`` tuples (e.g. ``iter_video_landmarks``)."""
+                    width: int | None = None, height: int | None = None,
+                    eyes: dict[int, np.ndarray] | None = None) -> "LandmarkTrack":
+        """Build from ``(frame, time, points or None)`` tuples (e.g. ``iter_video_landmarks``);
+        ``eyes`` maps frame indices to their (2, 3) eyes (None: the track has no eyes)."""
         frames, times, pts = [], [], []
         for frame, time, p in items:
             frames.append(frame)
@@ -110,8 +139,9 @@ class LandmarkTrack:
             pts.append(np.full((N_POINTS, 2), np.nan) if p is None
                        else np.asarray(p, dtype=np.float64).reshape(N_POINTS, 2))
         points = np.stack(pts) if pts else np.zeros((0, N_POINTS, 2))
+        eye_rows = None if eyes is None else eyes_rows(frames, eyes)
         return cls(np.array(frames, dtype=np.int64), np.array(times, dtype=np.float64), points,
-                   width, height)
+                   width, height, eyes=eye_rows)
 
     @classmethod
     def single(cls, points: np.ndarray, width: int | None = None,
@@ -119,6 +149,16 @@ class LandmarkTrack:
         """A one-frame track (frame 0, time 0) — for a photo."""
         return cls(np.array([0]), np.array([0.0]), np.asarray(points, dtype=np.float64)[None],
                    width, height)
+
+
+def eyes_rows(frames, eyes: dict[int, np.ndarray]) -> np.ndarray:
+    """(T, 2, 3) eyes for ``frames`` from a frame → eyes mapping (NaN where a frame has none)."""
+    out = np.full((len(frames), 2, 3), np.nan)
+    for i, f in enumerate(frames):
+        e = eyes.get(int(f))
+        if e is not None:
+            out[i] = np.asarray(e, dtype=np.float64).reshape(2, 3)
+    return out
 
 
 # --------------------------------------------------------------------------------------- reading
@@ -196,9 +236,10 @@ def _parse_size_comment(s: str, width, height):
 
 
 def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: int) -> LandmarkTrack:
-    if header != SOLVER_COLUMNS:
+    with_eyes = header == SOLVER_COLUMNS + IRIS_COLUMNS
+    if header != SOLVER_COLUMNS and not with_eyes:
         missing = [c for c in SOLVER_COLUMNS if c not in header]
-        extra = [c for c in header if c not in SOLVER_COLUMNS]
+        extra = [c for c in header if c not in SOLVER_COLUMNS + IRIS_COLUMNS]
         what = []
         if missing:
             what.append(f"missing {', '.join(missing[:5])}{'…' if len(missing) > 5 else ''}")
@@ -208,8 +249,8 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
             what.append("columns out of order")
         raise InputFileError(f"{path}, line {header_lineno}: wrong columns ({'; '.join(what)}); "
                              f"expected frame,time,x0,y0,…,x67,y67 ({len(SOLVER_COLUMNS)} columns)")
-    frames, times, pts = [], [], []
-    n_cols = len(SOLVER_COLUMNS)
+    frames, times, pts, eyes = [], [], [], []
+    n_cols = len(header)
     for lineno, row in body:
         if not row or all(not c.strip() for c in row):
             continue
@@ -218,6 +259,9 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
         if len(row) != n_cols:
             raise InputFileError(f"{path}, line {lineno}: {len(row)} values, expected {n_cols} "
                                  "(frame, time and 68 x/y pairs; leave cells empty for a lost frame)")
+        if with_eyes:
+            eyes.append(_csv_eyes(row[len(SOLVER_COLUMNS):], path, lineno))
+            row = row[:len(SOLVER_COLUMNS)]
         f = _num(row[0], path, lineno, "frame")
         if not (math.isfinite(f) and 0 <= f <= MAX_FRAME_INDEX and f == int(f)):
             raise InputFileError(f"{path}, line {lineno}: frame must be a non-negative integer, got {row[0]!r}")
@@ -238,7 +282,18 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
         pts.append(p)
     if not frames:
         raise InputFileError(f"{path}: header but no landmark rows")
-    return LandmarkTrack(np.array(frames), np.array(times), np.stack(pts), width, height)
+    return LandmarkTrack(np.array(frames), np.array(times), np.stack(pts), width, height,
+                         eyes=np.array(eyes) if with_eyes else None)
+
+
+def _csv_eyes(cells, path: Path, lineno: int) -> np.ndarray:
+    """(2, 3) eyes from the six iris cells (an eye with any empty cell has no centre)."""
+    out = np.full((2, 3), np.nan)
+    for e in range(2):
+        part = [c.strip() for c in cells[3 * e: 3 * e + 3]]
+        if all(c and c.lower() != "nan" for c in part):
+            out[e] = [_num(c, path, lineno, IRIS_COLUMNS[3 * e + j]) for j, c in enumerate(part)]
+    return out
 
 
 def _parse_openface(header, body, path: Path) -> LandmarkTrack:
@@ -365,7 +420,7 @@ def _parse_json(text: str, path: Path) -> LandmarkTrack:
     items = obj["frames"]
     if not isinstance(items, list) or not items:
         raise InputFileError(f"{path}: 'frames' must be a non-empty list")
-    frames, times, pts = [], [], []
+    frames, times, pts, eyes = [], [], [], []
     for k, item in enumerate(items):
         if not isinstance(item, dict):
             raise InputFileError(f"{path}: frames[{k}] must be an object with frame, time, points")
@@ -378,10 +433,32 @@ def _parse_json(text: str, path: Path) -> LandmarkTrack:
         times.append(float(time))
         p = _json_points(item.get("points"), path, f"frames[{k}]")
         pts.append(np.full((N_POINTS, 2), np.nan) if p is None else p)
+        eyes.append(_json_eyes(item.get("eyes"), path, k))
     times_arr = np.array(times)
     if np.isnan(times_arr).any():
         raise InputFileError(f"{path}: some frames lack 'time' (seconds)")
-    return LandmarkTrack(np.array(frames), times_arr, np.stack(pts), *_json_size(obj, path))
+    has_eyes = any(e is not None for e in eyes)
+    eye_rows = np.stack([np.full((2, 3), np.nan) if e is None else e for e in eyes]) if has_eyes else None
+    return LandmarkTrack(np.array(frames), times_arr, np.stack(pts), *_json_size(obj, path), eyes=eye_rows)
+
+
+def _json_eyes(obj, path: Path, k: int) -> np.ndarray | None:
+    if obj is None:
+        return None
+    if not isinstance(obj, list) or len(obj) != 2:
+        raise InputFileError(f"{path}: frames[{k}]: 'eyes' must be [right, left], each [x, y, confidence] or null")
+    out = np.full((2, 3), np.nan)
+    for e, v in enumerate(obj):
+        if v is None:
+            continue
+        try:
+            arr = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = np.zeros(0)
+        if arr.shape != (3,):
+            raise InputFileError(f"{path}: frames[{k}]: each eye must be [x, y, confidence] or null")
+        out[e] = arr
+    return out
 
 
 def _json_size(obj: dict, path: Path) -> tuple[int | None, int | None]:
@@ -405,13 +482,24 @@ def write_landmarks_csv(path: str | os.PathLike, track: LandmarkTrack) -> None:
     out = io.StringIO()
     if track.image_size is not None:
         out.write(f"# width={track.width} height={track.height}\n")
-    out.write(",".join(SOLVER_COLUMNS) + "\n")
+    with_eyes = track.eyes is not None
+    out.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if with_eyes else [])) + "\n")
     flat = track.points.reshape(len(track), -1)
     for i in range(len(track)):
         row = flat[i]
         cells = [""] * row.size if np.isnan(row).any() else [f"{v:.3f}" for v in row]
+        if with_eyes:
+            cells += _eye_cells(track.eyes[i])
         out.write(f"{int(track.frames[i])},{track.times[i]:.6f}," + ",".join(cells) + "\n")
     atomic_write_text(path, out.getvalue())
+
+
+def _eye_cells(eyes: np.ndarray | None) -> list[str]:
+    cells = []
+    for e in range(2):
+        v = None if eyes is None else np.asarray(eyes, np.float64).reshape(2, 3)[e]
+        cells += ["", "", ""] if v is None or np.isnan(v).any() else [f"{v[0]:.3f}", f"{v[1]:.3f}", f"{v[2]:.3f}"]
+    return cells
 
 
 class LandmarkCsvWriter:
@@ -425,8 +513,10 @@ class LandmarkCsvWriter:
     exception (on an exception the temporary file is removed and ``path`` is left untouched).
     """
 
-    def __init__(self, path: str | os.PathLike, width: int | None = None, height: int | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, width: int | None = None, height: int | None = None,
+                 eyes: bool = False) -> None:
         self.path = Path(path)
+        self.eyes = bool(eyes)   # write the iris columns
         self.width, self.height = width, height
         self.rows = 0
         self.lost = 0
@@ -438,16 +528,19 @@ class LandmarkCsvWriter:
         self._fh = self._ctx.__enter__()
         if self.width is not None and self.height is not None:
             self._fh.write(f"# width={int(self.width)} height={int(self.height)}\n")
-        self._fh.write(",".join(SOLVER_COLUMNS) + "\n")
+        self._fh.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if self.eyes else [])) + "\n")
         return self
 
-    def write(self, frame: int, time: float, points: np.ndarray | None) -> None:
-        """Append one frame; ``points`` (68, 2) or None for a lost frame."""
+    def write(self, frame: int, time: float, points: np.ndarray | None, eyes: np.ndarray | None = None) -> None:
+        """Append one frame; ``points`` (68, 2) or None for a lost frame; ``eyes`` (2, 3) or None
+        (written only when the writer was opened with ``eyes=True``)."""
         if points is None or np.isnan(points).any():
             cells = "," * (2 * N_POINTS - 1)
             self.lost += 1
         else:
             cells = ",".join(f"{v:.3f}" for v in np.asarray(points, dtype=np.float64).reshape(-1))
+        if self.eyes:
+            cells += "," + ",".join(_eye_cells(None if points is None else eyes))
         self._fh.write(f"{int(frame)},{float(time):.6f},{cells}\n")
         self.rows += 1
 
@@ -496,6 +589,11 @@ def write_landmarks_json(path: str | os.PathLike, track: LandmarkTrack) -> None:
     frames = [{"frame": int(track.frames[i]), "time": round(float(track.times[i]), 6),
                "points": None if lost[i] else np.round(track.points[i], 3).tolist()}
               for i in range(len(track))]
+    if track.eyes is not None:
+        for i, item in enumerate(frames):
+            e = track.eyes[i]
+            if np.isfinite(e).any():
+                item["eyes"] = [None if np.isnan(v).any() else np.round(v, 3).tolist() for v in e]
     obj = {"format": JSON_FORMAT, "version": 1, "width": track.width, "height": track.height,
            "frames": frames}
     atomic_write_text(path, json.dumps(obj, separators=(",", ":")) + "\n")

@@ -78,3 +78,11 @@ class LandmarkSource:
     def stats(self) -> dict[str, int]:
         """Counters for summaries (detector runs etc.)."""
         return {}
+
+    def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+        """Iris / pupil centres (2, 3) ``x, y, confidence`` of the frame just processed
+        (:mod:`solver.landmarks.eyes`); by default located in the image inside the lid landmarks
+        (Timm & Barth's gradient method), NaN rows without an image or for a closed eye."""
+        from .eyes import eyes_from_image, no_eyes
+
+        return no_eyes() if image is None else eyes_from_image(image, points)
