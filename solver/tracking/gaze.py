@@ -1,0 +1,412 @@
+"""Gaze: each eye's yaw and pitch in the head's frame, from the iris centres, the eye corners and
+the head pose the face tracker solved; Kalman-smoothed, both eyes coupled; and the eight eyeLook
+weights and Live Link eye angles made from them.
+
+**Angles** (radians, facecap's convention, like :func:`solver.geometry.rotations.rvec_to_ypr` for
+the head): the gaze direction in the rig's frame (ICT/ARKit: +x the performer's left, +y up, +z out
+of the face) is ``Ry(yaw)·Rx(pitch)·(0, 0, 1)``, so ``yaw > 0`` looks toward the performer's left
+and ``pitch > 0`` looks down. Eye rows: 0 the performer's right eye, 1 the left eye
+(:mod:`solver.landmarks.eyes`). Live Link Face's ``LeftEyeYaw, LeftEyePitch, LeftEyeRoll`` are
+``(−yaw, pitch, 0)`` (the head's map, :func:`solver.retarget.livelink.head_ypr_to_livelink`; the
+shared iPhone takes confirm it: ``LeftEyeYaw`` rises with ``EyeLookInLeft``, pitch with ``EyeLookDown``).
+
+**Eyeball model** (:class:`EyeModel`): per eye a sphere whose centre lies behind the midpoint of the
+rig's two eye-corner landmark vertices (iBUG 36/39, 42/45) and along which the iris centre moves.
+From standard adult anatomy: palpebral fissure (corner to corner) ≈ 30 mm, iris-centre rotation
+radius ≈ 10 mm (a 12 mm eyeball whose iris plane sits ~2 mm inside the corneal apex), rotation
+centre ≈ 5 mm behind the corner line; both are scaled by the rig's own corner distance, so the model
+works in any rig unit. **Per frame** (:func:`raw_gaze`, vectorised over a take; :func:`solve_gaze`
+for one frame): the eyeball centre is placed by the head pose (optionally also moved within its
+depth plane so that the rig's corner midpoint lands on the *detected* one; the session does not,
+as two noisy corners add more error than the 68-point pose has), the iris pixel's camera ray is
+intersected with the sphere (nearer hit; the silhouette point when the ray misses), and the
+direction from the centre, rotated into the head's frame, is the gaze.
+
+**Smoothing and coupling** (:class:`GazeFilter`): the eyes move together, so the filter tracks the
+*conjugate* gaze (mean yaw, shared pitch; vertical vergence is ~0) and the *vergence*
+``yaw_right − yaw_left`` (clipped to :data:`VERGENCE_LIMITS_DEG`: converging for near targets,
+barely diverging), each with a constant-velocity Kalman filter (:class:`ConstantVelocityKalman`,
+the project's :class:`~solver.tracking.kalman.PolyKalman` in plain floats). One
+eye alone updates the conjugate gaze with the last vergence and leaves the vergence alone, so one
+lost or wrong iris cannot make the two eyes fly apart.
+
+**Calibration** (:func:`calibrate`): looking into the lens is the reference. Per performer (a
+constant per eye and angle) the offset is chosen so that the frames where the performer looks into
+the lens get the lens's own direction from each eye (for a face squarely in front of the camera ≈ 0):
+by default the take's median (most takes look at the lens most of the time), or frames the user marks.
+
+**eyeLook weights** (:func:`eyelook_weights`): linear in the angle, clipped to 0..1, with weight 1
+at :data:`EYELOOK_FULL_DEG` — the scale measured on the shared iPhone (ARKit) takes
+``alex_rom_3/4.csv``: a least-squares line of ``EyeLookOut − EyeLookIn`` against ``LeftEyeYaw``
+reaches 1 at 34.0–34.8° (r = 0.999), ``EyeLookDown − EyeLookUp`` against pitch at 31.4–32.1°
+(r = 0.995).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import FacecapError
+from ..names import shape_key
+
+#: Eye-corner landmarks (iBUG) of each eye: performer's right (36 outer, 39 inner), left (42 inner, 45 outer).
+CORNERS = ((36, 39), (42, 45))
+#: Eyeball model as fractions of the corner-to-corner distance (30 mm): iris rotation radius
+#: (10 mm) and depth of the rotation centre behind the corner midpoint (5 mm).
+IRIS_RADIUS = 10.0 / 30.0
+CENTRE_DEPTH = 5.0 / 30.0
+#: Vergence ``yaw_right − yaw_left`` allowed, degrees: up to 15° converging (a target ~12 cm from
+#: the eyes), 3° diverging (the physiological limit is ~2–4°).
+VERGENCE_LIMITS_DEG = (-3.0, 15.0)
+#: Angles at which an eyeLook weight reaches 1 (horizontal In/Out, vertical Up/Down), degrees.
+EYELOOK_FULL_DEG = (34.4, 31.8)
+#: Eye centres with a confidence below this are ignored.
+MIN_CONFIDENCE = 0.2
+EYELOOK_SHAPES = ("eyeLookUpRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight",
+                  "eyeLookUpLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft")
+
+
+@dataclass
+class EyeModel:
+    """Both eyeballs in the rig's frame: ``centres`` (2, 3), ``radius`` (2,) of the iris's path,
+    ``corners`` (2, 2, 3) each eye's two corner landmarks (anchored to the detected ones each frame)."""
+
+    centres: np.ndarray
+    radius: np.ndarray
+    corners: np.ndarray
+
+    @classmethod
+    def from_rig(cls, rig, forward=(0.0, 0.0, 1.0)) -> "EyeModel":
+        """The model from the rig's neutral eye-corner landmark vertices; ``forward`` is the face's
+        outward axis in rig space (+z for ICT-FaceKit and ARKit)."""
+        L = np.asarray(rig.neutral, np.float64)[np.asarray(rig.landmark_vertices)]
+        return cls.from_corners(L, forward)
+
+    @classmethod
+    def from_corners(cls, landmarks3d: np.ndarray, forward=(0.0, 0.0, 1.0)) -> "EyeModel":
+        """The model from 68 3D landmarks (rig units)."""
+        f = np.asarray(forward, np.float64) / np.linalg.norm(forward)
+        corners, centres, radius = [], [], []
+        for a, b in CORNERS:
+            mid = 0.5 * (landmarks3d[a] + landmarks3d[b])
+            width = float(np.linalg.norm(landmarks3d[a] - landmarks3d[b]))
+            corners.append(landmarks3d[[a, b]])
+            centres.append(mid - CENTRE_DEPTH * width * f)
+            radius.append(IRIS_RADIUS * width)
+        return cls(np.array(centres), np.array(radius), np.array(corners, np.float64))
+
+
+def ypr_direction(yaw: float, pitch: float) -> np.ndarray:
+    """Unit gaze direction ``Ry(yaw)·Rx(pitch)·(0, 0, 1)`` in the rig's frame."""
+    cp = math.cos(pitch)
+    return np.array([cp * math.sin(yaw), -math.sin(pitch), cp * math.cos(yaw)])
+
+
+def direction_ypr(g: np.ndarray) -> tuple[float, float]:
+    """(yaw, pitch) of a direction in the rig's frame (inverse of :func:`ypr_direction`)."""
+    g = np.asarray(g, np.float64) / np.linalg.norm(g)
+    return math.atan2(g[0], g[2]), math.asin(float(np.clip(-g[1], -1.0, 1.0)))
+
+
+def _rotations(rvecs: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) rotation matrices of (T, 3) rotation vectors (Rodrigues' formula, vectorised)."""
+    r = np.asarray(rvecs, np.float64).reshape(-1, 3)
+    theta = np.linalg.norm(r, axis=1)
+    k = r / np.where(theta > 1e-12, theta, 1.0)[:, None]
+    Kx = np.zeros((len(r), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    Kx -= Kx.transpose(0, 2, 1)
+    s, c = np.sin(theta)[:, None, None], (1 - np.cos(theta))[:, None, None]
+    return np.eye(3) + s * Kx + c * (Kx @ Kx)
+
+
+def _ypr(g: np.ndarray) -> np.ndarray:
+    """(…, 2) yaw, pitch of (…, 3) unit directions (:func:`direction_ypr`, vectorised)."""
+    return np.stack([np.arctan2(g[..., 0], g[..., 2]), np.arcsin(np.clip(-g[..., 1], -1.0, 1.0))], axis=-1)
+
+
+def raw_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rvecs: np.ndarray,
+             tvecs: np.ndarray, K: np.ndarray, lost: np.ndarray | None = None) -> np.ndarray:
+    """Per-eye raw gaze of every frame: (T, 2, 4) ``[yaw, pitch, lens_yaw, lens_pitch]`` radians in
+    the head's frame, NaN where an eye has no centre (or a confidence below :data:`MIN_CONFIDENCE`)
+    or the head is ``lost`` / its pose NaN; ``lens_*`` is the direction from that eyeball to the
+    camera, the reference of :func:`calibration_offset`. Vectorised over frames (module docstring
+    for the geometry).
+
+    Parameters
+    ----------
+    model : the eyeballs (:class:`EyeModel`).
+    eyes : (T, 2, 3) iris centres ``x, y, confidence`` in pixels (:mod:`solver.landmarks.eyes`).
+    landmarks : (T, 68, 2) detected landmarks whose eye corners anchor the eyeballs, or None (pose only).
+    rvecs, tvecs : (T, 3) head poses (OpenCV camera-from-rig, as the tracker solves them).
+    K : (3, 3) camera matrix.
+    """
+    eyes = np.asarray(eyes, np.float64).reshape(-1, 2, 3)
+    T = len(eyes)
+    R = _rotations(np.nan_to_num(rvecs))
+    t = np.asarray(tvecs, np.float64).reshape(T, 3)
+    bad = ~np.isfinite(np.asarray(rvecs, np.float64).reshape(T, 3)).all(axis=1) | ~np.isfinite(t).all(axis=1)
+    if lost is not None:
+        bad |= np.asarray(lost, bool)
+    t = np.nan_to_num(t)
+    Kinv = np.linalg.inv(K)
+    out = np.full((T, 2, 4), np.nan)
+    for e in range(2):
+        centre = R @ model.centres[e] + t                                   # (T, 3) camera frame
+        if landmarks is not None:
+            ends = np.einsum("tij,cj->tci", R, model.corners[e]) + t[:, None, :]   # (T, 2, 3)
+            uv = ends @ K.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                # the midpoint of the projected corners, like the detected one (not the projected
+                # 3D midpoint: perspective puts those ~1 % of the eye's width apart on a turned head)
+                proj = 0.5 * (uv[:, 0, :2] / uv[:, 0, 2:] + uv[:, 1, :2] / uv[:, 1, 2:])
+                seen = 0.5 * (landmarks[:, CORNERS[e][0]] + landmarks[:, CORNERS[e][1]])
+                shift = (seen - proj) * centre[:, 2:3] / np.array([K[0, 0], K[1, 1]])
+            ok = np.isfinite(shift).all(axis=1) & (ends[:, :, 2] > 0).all(axis=1)
+            centre[ok, :2] += shift[ok]                 # move the centre in its depth plane
+        d = np.c_[eyes[:, e, :2], np.ones(T)] @ Kinv.T
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        b = np.einsum("ti,ti->t", d, centre)
+        disc = b * b - np.einsum("ti,ti->t", centre, centre) + model.radius[e] ** 2
+        # nearer hit of the ray with the sphere, or its closest approach when it misses
+        s = np.where(disc >= 0, b - np.sqrt(np.maximum(disc, 0.0)), b)
+        g = d * s[:, None] - centre
+        g /= np.linalg.norm(g, axis=1, keepdims=True)
+        lens = -centre / np.linalg.norm(centre, axis=1, keepdims=True)
+        head = np.einsum("tji,tj->ti", R, g), np.einsum("tji,tj->ti", R, lens)   # Rᵀ·v
+        use = (~bad & np.isfinite(eyes[:, e]).all(axis=1) & (eyes[:, e, 2] >= MIN_CONFIDENCE)
+               & (centre[:, 2] > 0))
+        out[use, e, :2] = _ypr(head[0][use])
+        out[use, e, 2:] = _ypr(head[1][use])
+    return out
+
+
+def solve_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rvec, tvec,
+               K: np.ndarray) -> np.ndarray:
+    """One frame of :func:`raw_gaze`: (2, 4) from eyes (2, 3), landmarks (68, 2) or None and one pose."""
+    lm = None if landmarks is None else np.asarray(landmarks, np.float64)[None]
+    return raw_gaze(model, np.asarray(eyes)[None], lm, np.asarray(rvec).reshape(1, 3),
+                    np.asarray(tvec).reshape(1, 3), K)[0]
+
+
+class ConstantVelocityKalman:
+    """:class:`~solver.tracking.kalman.PolyKalman` with ``order=1`` for a few coordinates, in plain
+    Python floats: the same filter (a test checks it), but ~10× cheaper per step for 1–2 numbers,
+    where NumPy's per-call overhead is the whole cost (the gaze filter runs once per frame)."""
+
+    def __init__(self, dim: int, process_noise: float, measurement_noise: float, dt: float) -> None:
+        self.dim, self.q, self.r2, self.dt = int(dim), float(process_noise), float(measurement_noise) ** 2, float(dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = [0.0] * self.dim
+        self.v = [0.0] * self.dim
+        self.p00 = self.p01 = self.p11 = 0.0
+        self.initialized = False
+        self.last_time: float | None = None
+
+    def _dt(self, time: float | None) -> float:
+        dt = self.dt
+        if time is not None and self.last_time is not None and time - self.last_time > 0:
+            dt = time - self.last_time
+        self.last_time = time if time is not None else (None if self.last_time is None else self.last_time + dt)
+        return dt
+
+    def predict(self, time: float | None = None) -> list[float]:
+        dt = self._dt(time)
+        if self.initialized:
+            self.x = [x + dt * v for x, v in zip(self.x, self.v)]
+            q = self.q
+            p00 = self.p00 + 2 * dt * self.p01 + dt * dt * self.p11 + q * dt ** 3 / 3
+            p01 = self.p01 + dt * self.p11 + q * dt * dt / 2
+            self.p00, self.p01, self.p11 = p00, p01, self.p11 + q * dt
+        return list(self.x)
+
+    def update(self, z, time: float | None = None) -> list[float]:
+        if not self.initialized:
+            self._dt(time)
+            self.x, self.v = [float(c) for c in z], [0.0] * self.dim
+            # the derivative spread PolyKalman assumes at a start: 10 · σ / dt
+            self.p00, self.p01, self.p11 = self.r2, 0.0, 100.0 * self.r2 / self.dt ** 2
+            self.initialized = True
+            return list(self.x)
+        self.predict(time)
+        s = self.p00 + self.r2
+        k0, k1 = self.p00 / s, self.p01 / s
+        innov = [float(c) - x for c, x in zip(z, self.x)]
+        self.x = [x + k0 * i for x, i in zip(self.x, innov)]
+        self.v = [v + k1 * i for v, i in zip(self.v, innov)]
+        self.p00, self.p01, self.p11 = (1 - k0) * self.p00, (1 - k0) * self.p01, self.p11 - k1 * self.p01
+        return list(self.x)
+
+
+class GazeFilter:
+    """Kalman smoothing of both eyes' raw angles, coupled (module docstring).
+
+    ``step(raw (2, 2) yaw/pitch with NaN rows, confidence (2,), time) -> (2, 2)`` smoothed angles
+    (NaN before the first seen eye and after ``max_lost`` frames without one). Constant velocity:
+    gaze holds still between saccades; ``process_noise`` (rad²/s³) and ``measurement_noise`` (rad)
+    were chosen on ``benchmarks/bench_online.py``'s gaze scene (iris σ = 1 px ≈ 4°): 100 and 0.06
+    lower the mean error from 3.3° raw to 2.6°.
+    """
+
+    def __init__(self, fps: float = 30.0, process_noise: float = 100.0, measurement_noise: float = 0.06,
+                 max_lost: int = 10, vergence_limits_deg=VERGENCE_LIMITS_DEG) -> None:
+        dt = 1.0 / fps if fps and fps > 0 else 1 / 30
+        self.conj = ConstantVelocityKalman(2, process_noise, measurement_noise, dt)
+        # vergence changes slowly (a new target distance), and is the difference of two noisy eyes
+        self.verg = ConstantVelocityKalman(1, process_noise / 4, measurement_noise * 2, dt)
+        self.limits = tuple(math.radians(v) for v in vergence_limits_deg)
+        self.max_lost = int(max_lost)
+        self.lost = 0
+
+    def reset(self) -> None:
+        self.conj.reset()
+        self.verg.reset()
+        self.lost = 0
+
+    def _vergence(self, time) -> float:
+        return self.verg.predict(time)[0] if self.verg.initialized else 0.0
+
+    def step(self, raw: np.ndarray, confidence: np.ndarray, time: float | None = None) -> np.ndarray:
+        (ry, rp), (ly, lp) = raw.tolist()
+        seen = (ry == ry and rp == rp, ly == ly and lp == lp)   # not NaN, without NumPy calls
+        time = None if time is None else float(time)
+        if not any(seen):
+            self.lost += 1
+            if self.lost > self.max_lost or not self.conj.initialized:
+                self.reset()
+                self.lost = self.max_lost + 1
+                return np.full((2, 2), np.nan)
+            return self._eyes(self.conj.predict(time), self._vergence(time))
+        self.lost = 0
+        if all(seen):
+            w0, w1 = (max(float(c), 1e-3) for c in confidence)
+            conj = ((w0 * ry + w1 * ly) / (w0 + w1), (w0 * rp + w1 * lp) / (w0 + w1))
+            v = self.verg.update([min(max(ry - ly, self.limits[0]), self.limits[1])], time)[0]
+        else:
+            v = self._vergence(time)
+            # one eye: the conjugate gaze it implies with the last vergence (right = conj + v/2)
+            conj = (ry - 0.5 * v, rp) if seen[0] else (ly + 0.5 * v, lp)
+        return self._eyes(self.conj.update(conj, time), v)
+
+    @staticmethod
+    def _eyes(c, v: float) -> np.ndarray:
+        return np.array([[c[0] + 0.5 * v, c[1]], [c[0] - 0.5 * v, c[1]]])
+
+
+def smooth_gaze(angles: np.ndarray, confidence: np.ndarray, times: np.ndarray, fps: float = 30.0) -> np.ndarray:
+    """(T, 2, 2) :class:`GazeFilter` output for (T, 2, 2) yaw/pitch (NaN rows: eye unseen)."""
+    filt = GazeFilter(fps)
+    conf = np.nan_to_num(confidence, nan=0.0)
+    return np.array([filt.step(angles[k], conf[k], float(times[k])) for k in range(len(angles))]
+                    ).reshape(-1, 2, 2)
+
+
+def calibration_offset(raw: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
+    """(2, 2) per-eye yaw/pitch offset that makes the chosen frames look into the lens.
+
+    ``raw`` is (T, 2, 4) from :func:`gaze_track`; ``frames`` a boolean mask or positions of the frames
+    where the performer looks into the lens (None: every frame, i.e. the take's median). An eye
+    seen in none of them gets the other eye's offset, or 0.
+    """
+    rows = raw if frames is None else raw[np.asarray(frames)]
+    diff = rows[:, :, :2] - rows[:, :, 2:]
+    off = np.zeros((2, 2))
+    have = [np.isfinite(diff[:, e, 0]).any() for e in range(2)]
+    for e in range(2):
+        if have[e]:
+            off[e] = np.nanmedian(diff[:, e], axis=0)
+    if have[0] != have[1]:
+        off[1 - have.index(True)] = off[have.index(True)]
+    # pitch is shared by both eyes (no vertical vergence): one offset
+    if all(have):
+        off[:, 1] = off[:, 1].mean()
+    return off
+
+
+def eyelook_weights(angles: np.ndarray, full_deg=EYELOOK_FULL_DEG) -> np.ndarray:
+    """The eight eyeLook weights (T, 8) in :data:`EYELOOK_SHAPES` order from (T, 2, 2) yaw/pitch.
+
+    Right eye: looking toward the performer's left (yaw > 0) is *In* (toward the nose); left eye:
+    *Out*. Looking down (pitch > 0) is *Down*. Linear, weight 1 at ``full_deg``, clipped to 0..1;
+    NaN angles give NaN weights.
+    """
+    a = np.asarray(angles, np.float64).reshape(-1, 2, 2)
+    h = a[:, :, 0] / math.radians(full_deg[0])
+    p = a[:, :, 1] / math.radians(full_deg[1])
+    pos = lambda x: np.clip(x, 0.0, 1.0)  # noqa: E731
+    neg = lambda x: np.clip(-x, 0.0, 1.0)  # noqa: E731
+    return np.stack([neg(p[:, 0]), pos(p[:, 0]), pos(h[:, 0]), neg(h[:, 0]),
+                     neg(p[:, 1]), pos(p[:, 1]), neg(h[:, 1]), pos(h[:, 1])], axis=1)
+
+
+def eyelook_columns(names: list[str]) -> dict[int, int]:
+    """Rig shape position → position in :data:`EYELOOK_SHAPES` for the rig's eyeLook shapes (any
+    naming: ``eyeLookUp_L``, ``eyeLookUpLeft``, ``EyeLookUpLeft``)."""
+    want = {shape_key(n): k for k, n in enumerate(EYELOOK_SHAPES)}
+    return {i: want[shape_key(n)] for i, n in enumerate(names) if shape_key(n) in want}
+
+
+def livelink_eye_ypr(angles: np.ndarray) -> np.ndarray:
+    """(T, 6) Live Link Face ``LeftEyeYaw, LeftEyePitch, LeftEyeRoll, RightEyeYaw, RightEyePitch,
+    RightEyeRoll`` from (T, 2, 2) facecap yaw/pitch (row 0 right eye, row 1 left); roll is 0."""
+    a = np.asarray(angles, np.float64).reshape(-1, 2, 2)
+    z = np.zeros(len(a))
+    return np.stack([-a[:, 1, 0], a[:, 1, 1], z, -a[:, 0, 0], a[:, 0, 1], z], axis=1)
+
+
+def gaze_from_livelink(eye_ypr: np.ndarray) -> np.ndarray:
+    """(T, 2, 2) facecap yaw/pitch from Live Link Face's (T, 6) eye columns (inverse of
+    :func:`livelink_eye_ypr`; roll dropped)."""
+    e = np.asarray(eye_ypr, np.float64).reshape(-1, 6)
+    return np.stack([np.stack([-e[:, 3], e[:, 4]], axis=1), np.stack([-e[:, 0], e[:, 1]], axis=1)], axis=1)
+
+
+def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None) -> str | None:
+    """Solve the take's gaze into ``result`` (a :class:`~solver.result.TakeResult`): sets
+    ``result.gaze`` (T, 2, 2) calibrated, smoothed yaw/pitch and writes the rig's eyeLook shapes
+    from it (:func:`eyelook_weights`; held through frames without a gaze, 0 before the first).
+
+    ``eyes`` maps frame indices to iris centres (``TakeSource.eyes``); ``rig`` gives the eyeball
+    model (the actor's rig when one was fitted); ``lens_frames`` are frame indices where the
+    performer looks into the lens (None: the take's median). Returns a one-line warning when the
+    take has no usable iris centre, else None.
+    """
+    T = result.n_frames
+    if not eyes or T == 0:
+        return f"{result.label}: gaze is on but the take has no iris centres (landmark file without " \
+               "iris columns?); the eyeLook shapes come from the eye landmarks"
+    from ..landmarks.io import eyes_rows
+
+    E = eyes_rows(result.frames, eyes)
+    # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected
+    # corners added their noise (bench_online's gaze scene: 3.3° → 5.6° raw error at σ = 2 px)
+    raw = raw_gaze(EyeModel.from_rig(rig), E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
+    if not np.isfinite(raw[:, :, 0]).any():
+        return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"
+    mask = None
+    if lens_frames is not None:
+        mask = np.isin(result.frames, np.asarray(list(lens_frames), np.int64))
+        if not np.isfinite(raw[mask, :, 0]).any():
+            shown = ", ".join(map(str, list(lens_frames)[:5]))
+            raise FacecapError(f"{result.label}: none of the frames marked as looking into the lens ({shown}) "
+                               "has an iris centre; mark frames where the eyes are open and the face is tracked")
+    offset = calibration_offset(raw, mask)
+    fps = result.settings.fps if result.settings is not None else 30.0
+    result.gaze = smooth_gaze(raw[:, :, :2] - offset, E[:, :, 2], result.times, fps)
+    result.gaze_offset = offset
+    columns = eyelook_columns(result.names)
+    if columns:
+        w = eyelook_weights(result.gaze)
+        held = np.zeros(8)
+        for k in range(T):
+            if np.isfinite(w[k]).all():
+                held = w[k]
+            if not result.lost[k]:
+                for i, j in columns.items():
+                    result.weights[k, i] = held[j]
+    return None

@@ -1,0 +1,204 @@
+"""Gaze from iris centres: known answers on drawn eyes, calibration, the coupled filter, the eyeLook
+weights and Live Link eye angles, and the session's hook."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from solver.errors import FacecapError
+from solver.geometry.camera import Camera
+from solver.landmarks.eyes import eyes_from_image
+from solver.retarget.livelink import read_livelink_csv
+from solver.rig import Rig
+from solver.session import CaptureSession
+from solver.settings import CaptureSettings
+from solver.take import TakeSource
+from solver.tracking.gaze import (EYELOOK_SHAPES, EyeModel, GazeFilter, calibration_offset, eyelook_columns,
+                                  eyelook_weights, gaze_from_livelink, livelink_eye_ypr, solve_gaze)
+from tests.solver.synthetic_eyes import K, SIZE, face_landmarks, render
+
+GRID = [(0, 0), (15, 0), (-15, 0), (0, 10), (0, -10), (20, 12), (-25, -8), (10, -15), (30, 0), (0, 20), (0, -20)]
+HEADS = [(0, 0), (20, 0), (-15, 10)]
+
+
+def _measure(gaze, head, seed=0):
+    img, pts, rvec, tvec, L = render([gaze, gaze], head, seed=seed)
+    return np.degrees(solve_gaze(EyeModel.from_corners(L), eyes_from_image(img, pts), pts, rvec, tvec, K)[:, :2])
+
+
+def test_known_gaze_is_recovered_from_drawn_eyes():
+    """Iris discs turned by known angles (yaw ±30°, pitch ±20°) under heads turned up to 20°,
+    located by Timm & Barth and solved on the eyeball model: mean error ≤ 1.5°, worst ≤ 5° (the
+    worst is pitch 20°, with the iris half under a lid)."""
+    err = np.array([_measure(g, h) - np.array([g, g]) for g in GRID for h in HEADS])
+    assert np.isfinite(err).all()
+    assert np.abs(err).mean() <= 1.5
+    assert np.abs(err).max() <= 5.0
+    # the sign is right wherever the eye is turned by 10° or more
+    for g, e in zip([g for g in GRID for _ in HEADS], err):
+        for axis in range(2):
+            if abs(g[axis]) >= 10:
+                assert np.sign(e[:, axis] + g[axis]).tolist() == [np.sign(g[axis])] * 2
+
+
+def test_mediapipe_style_exact_centres_give_exact_angles():
+    """With the true iris centre (as MediaPipe's iris points give it) the model inverts exactly."""
+    from tests.solver.synthetic_eyes import _project, eyeball_centres, gaze_direction
+
+    L = face_landmarks()
+    for head in HEADS:
+        img, pts, rvec, tvec, _ = render([(0, 0), (0, 0)], head)
+        for yaw, pitch in [(12, -7), (-28, 15)]:
+            g = gaze_direction(yaw, pitch)
+            iris = _project(eyeball_centres(L) + 1.0 * g, rvec, tvec)
+            eyes = np.c_[iris, np.ones(2)]
+            got = np.degrees(solve_gaze(EyeModel.from_corners(L), eyes, pts, rvec, tvec, K)[:, :2])
+            np.testing.assert_allclose(got, [[yaw, pitch]] * 2, atol=0.05)
+
+
+def test_calibration_makes_the_lens_frames_look_into_the_lens():
+    raw = np.zeros((5, 2, 4))
+    raw[:, :, 0] = np.radians([[5, 1]] * 5)        # a performer-specific bias of 4–5° in yaw ...
+    raw[:, :, 1] = np.radians([[-3, -2]] * 5)
+    raw[:, :, 2] = np.radians([[1, -3]] * 5)       # ... while the lens is 1° / −3° away from each eye
+    raw[4, :, 0] += np.radians(20)                 # one glance aside
+    off = np.degrees(calibration_offset(raw))
+    np.testing.assert_allclose(off, [[4, -2.5], [4, -2.5]], atol=1e-9)
+    off = np.degrees(calibration_offset(raw, np.array([False, False, False, False, True])))
+    np.testing.assert_allclose(off[:, 0], [24, 24], atol=1e-9)
+    one = raw.copy()
+    one[:, 1] = np.nan                             # a never-seen eye borrows the other's offset
+    assert np.allclose(calibration_offset(one)[1], calibration_offset(one)[0])
+
+
+def test_filter_couples_the_eyes_so_a_lost_iris_does_not_flip():
+    f = GazeFilter(30.0)
+    conv = math.radians(4.0)
+    out = None
+    for k in range(30):
+        raw = np.array([[0.2 + conv / 2, 0.1], [0.2 - conv / 2, 0.1]])
+        out = f.step(raw, np.ones(2), k / 30)
+    np.testing.assert_allclose(out[:, 0], [0.2 + conv / 2, 0.2 - conv / 2], atol=1e-3)
+    for k in range(30, 40):                        # left iris lost, right one keeps reporting
+        out = f.step(np.array([[0.2 + conv / 2, 0.1], [np.nan, np.nan]]), np.array([1.0, 0.0]), k / 30)
+    np.testing.assert_allclose(out[:, 0], [0.2 + conv / 2, 0.2 - conv / 2], atol=2e-3)
+    # a wild disagreement is held to the vergence limits (−3° … 15°)
+    f2 = GazeFilter(30.0)
+    for k in range(60):
+        out = f2.step(np.array([[0.6, 0.0], [-0.6, 0.0]]), np.ones(2), k / 30)
+    assert np.degrees(out[0, 0] - out[1, 0]) == pytest.approx(15.0, abs=0.2)
+    assert out[0, 1] == out[1, 1]                  # pitch is shared
+    for k in range(60, 60 + 11):                   # no eye for longer than max_lost: nothing
+        out = f2.step(np.full((2, 2), np.nan), np.zeros(2), k / 30)
+    assert np.isnan(out).all()
+
+
+def test_eyelook_weights_signs_and_scale():
+    # right eye looks toward the performer's left (yaw > 0) = In; the left eye the same way = Out
+    w = eyelook_weights(np.radians([[[17.2, 15.9], [17.2, 15.9]]]))[0]
+    got = dict(zip(EYELOOK_SHAPES, w.round(3)))
+    assert got["eyeLookInRight"] == got["eyeLookOutLeft"] == 0.5
+    assert got["eyeLookDownRight"] == got["eyeLookDownLeft"] == 0.5
+    assert got["eyeLookOutRight"] == got["eyeLookInLeft"] == got["eyeLookUpLeft"] == 0.0
+    assert eyelook_weights(np.radians([[[-90, -90], [-90, -90]]])).max() == 1.0
+    cols = eyelook_columns(["jawOpen", "eyeLookUp_L", "eyeLookInRight", "EyeLookOutLeft"])
+    assert cols == {1: EYELOOK_SHAPES.index("eyeLookUpLeft"), 2: EYELOOK_SHAPES.index("eyeLookInRight"),
+                    3: EYELOOK_SHAPES.index("eyeLookOutLeft")}
+
+
+def test_livelink_eye_angles_follow_the_app_and_round_trip():
+    a = np.radians([[[10.0, 5.0], [6.0, 5.0]]])
+    llf = livelink_eye_ypr(a)[0]
+    # LeftEyeYaw rises as the left eye looks toward the performer's right (EyeLookInLeft)
+    assert llf[0] == pytest.approx(-math.radians(6)) and llf[1] == pytest.approx(math.radians(5))
+    assert llf[2] == llf[5] == 0.0
+    np.testing.assert_allclose(gaze_from_livelink(livelink_eye_ypr(a)), a)
+
+
+def _eye_rig() -> Rig:
+    """A rig whose 68 landmark vertices are the drawn face and whose shapes include the eyeLooks."""
+    L = face_landmarks()
+    names = ["jawOpen", "eyeLookUp_L", "eyeLookDown_L", "eyeLookIn_L", "eyeLookOut_L",
+             "eyeLookUp_R", "eyeLookDown_R", "eyeLookIn_R", "eyeLookOut_R"]
+    deltas = np.zeros((len(names), 68, 3))
+    deltas[0, 48:68, 1] = -1.0
+    for k in range(1, len(names)):   # tiny lid motion so the shapes are not degenerate
+        deltas[k, 37 + 6 * (k > 4): 42 + 6 * (k > 4), 1] = 0.02 * (1 if k % 2 else -1)
+    return Rig(L, deltas, names, landmark_vertices=np.arange(68))
+
+
+LENS = math.degrees(math.atan2(3.0, 40.5))   # the lens's yaw from each eyeball centre (frontal head)
+AT_LENS = "lens"
+
+
+def _take(gazes, lens_frames=None):
+    """A take of drawn frames; a gaze "lens" is both eyes looking into the lens (converged)."""
+    pts, eyes = [], {}
+    for k, g in enumerate(gazes):
+        img, p, *_ = render([(LENS, 0), (-LENS, 0)] if g == AT_LENS else [g, g], seed=k)
+        pts.append(p)
+        eyes[k] = eyes_from_image(img, p)
+    take = TakeSource.from_arrays(np.array(pts), np.arange(len(gazes)) / 30.0, image_size=SIZE)
+    take.eyes, take.lens_frames = eyes, lens_frames
+    return take
+
+
+def test_session_writes_gaze_eyelooks_and_livelink_eye_columns(tmp_path):
+    gazes = [AT_LENS] * 12 + [(20, 0)] * 8 + [(0, 12)] * 8 + [AT_LENS] * 6   # mostly at the lens
+    rig = _eye_rig()
+    camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], *SIZE)
+    result = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed")).run(_take(gazes))
+    deg = np.degrees(result.gaze)
+    # at the lens: its direction in the solved head frame (the head pose's own error stays in it)
+    np.testing.assert_allclose(deg[10, :, 0], [LENS, -LENS], atol=2.0)
+    assert deg[10, 0, 0] - deg[10, 1, 0] == pytest.approx(2 * LENS, abs=1.0)
+    assert abs(deg[10, :, 1]).max() < 1.5
+    np.testing.assert_allclose(deg[17:20, :, 0], 20, atol=3)   # toward the performer's left
+    np.testing.assert_allclose(deg[25:28, :, 1], 12, atol=3)   # looking down
+    col = {n: i for i, n in enumerate(rig.names)}
+    w = result.weights
+    assert (w[17:20, col["eyeLookOut_L"]] > 0.4).all() and (w[17:20, col["eyeLookIn_R"]] > 0.4).all()
+    assert (w[17:20, col["eyeLookIn_L"]] == 0).all()
+    assert (w[25:28, col["eyeLookDown_L"]] > 0.2).all() and (w[25:28, col["eyeLookUp_R"]] == 0).all()
+    result.write_livelink_csv(tmp_path / "llf.csv")
+    back = read_livelink_csv(tmp_path / "llf.csv")
+    np.testing.assert_allclose(gaze_from_livelink(back.eye_ypr), np.nan_to_num(result.gaze), atol=1e-9)
+    off = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed", gaze=False)).run(_take(gazes))
+    assert off.gaze is None and read_livelink_csv_zero(off, tmp_path)
+
+
+def read_livelink_csv_zero(result, tmp_path) -> bool:
+    result.write_livelink_csv(tmp_path / "off.csv")
+    return not read_livelink_csv(tmp_path / "off.csv").eye_ypr.any()
+
+
+def test_marked_lens_frames_set_the_zero_and_bad_marks_are_an_error():
+    gazes = [(15, 0)] * 10 + [AT_LENS] * 4         # mostly looking aside: the median would be wrong
+    rig = _eye_rig()
+    camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], *SIZE)
+    session = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed"))
+    median = session.run(_take(gazes))
+    marked = session.run(_take(gazes, lens_frames=[10, 11, 12, 13]))
+    assert abs(np.degrees(median.gaze[5, :, 0]).mean()) < 2.0    # the median took "aside" as the lens
+    np.testing.assert_allclose(np.degrees(marked.gaze[5, :, 0]), 15, atol=2)   # the marks put it right
+    with pytest.raises(FacecapError, match="looking into the lens"):
+        session.run(_take(gazes, lens_frames=[500]))
+
+
+def test_plain_float_kalman_is_polykalman_order_one():
+    from solver.tracking.gaze import ConstantVelocityKalman
+    from solver.tracking.kalman import PolyKalman
+
+    rng = np.random.default_rng(3)
+    a, b = ConstantVelocityKalman(2, 100.0, 0.06, 1 / 30), PolyKalman(2, order=1, process_noise=100.0,
+                                                                      measurement_noise=0.06, dt=1 / 30)
+    for k in range(40):
+        t = k / 30 + (0.01 if k == 20 else 0.0)
+        if k % 7 == 3:
+            np.testing.assert_allclose(a.predict(t), b.predict(t), atol=1e-12)
+        else:
+            z = rng.normal(0, 0.1, 2)
+            np.testing.assert_allclose(a.update(z, t), b.update(z, t), atol=1e-12)
