@@ -5,7 +5,14 @@ Face take ``alex_rom_4.csv``, projects the 68 landmark vertices through a 640×4
 px, head ≈ 55 cm away), adds σ = 2 px noise, and times ``FaceTracker.step`` with a ridge prior.
 Prints frames per second for a few settings. Figures are noisy when other jobs share the CPU.
 
-    .venv/bin/python benchmarks/bench_online.py [--frames 600] [--repeat 3] [--compare-scipy]
+Gaze (``--gaze``, on by default): the take's own ARKit eye angles (``LeftEyeYaw…``) turn the ICT
+rig's eyeballs (:class:`solver.tracking.gaze.EyeModel`); their iris centres, projected with the head
+and σ = 1 px noise, are what MediaPipe's iris points give. The gaze step (:func:`~solver.tracking.gaze.raw_gaze`,
+calibration, :func:`~solver.tracking.gaze.smooth_gaze`) is timed on the tracker's own poses and
+its error against the true angles printed; "with gaze" is the tracker and the gaze step together.
+Locating pupils in the image (dlib's Timm & Barth) is landmark detection, not timed here.
+
+    .venv/bin/python benchmarks/bench_online.py [--frames 600] [--repeat 3] [--compare-scipy] [--no-gaze]
 """
 
 import os
@@ -36,8 +43,9 @@ from solver.tracking.tracker import FaceTracker, TrackerSettings  # noqa: E402
 FRONTAL = np.diag([1.0, -1.0, -1.0])
 
 
-def make_scene(rig, n_frames: int, noise_px: float, seed: int = 0):
-    """Landmarks (T, 68, 2) and times of the test take driving the rig under a moving head."""
+def make_scene(rig, n_frames: int, noise_px: float, seed: int = 0, poses: list | None = None):
+    """Landmarks (T, 68, 2) and times of the test take driving the rig under a moving head (the true
+    ``(rvec, tvec)`` of each frame appended to ``poses`` when given)."""
     take = read_livelink_csv(shared_data_dir() / "captures/livelinkface/alexdjulin_rom/alex_rom_4.csv")
     W = np.clip(map_shape_names(take.names, rig.names).apply(take.weights), 0, 1)[:n_frames]
     ypr = take.head_ypr[:n_frames]
@@ -52,6 +60,8 @@ def make_scene(rig, n_frames: int, noise_px: float, seed: int = 0):
         rvec = cv2.Rodrigues(FRONTAL @ H)[0].ravel()
         tvec = np.array([2 * np.sin(0.2 * times[k]), np.sin(0.13 * times[k]), 55 + 3 * np.sin(0.1 * times[k])])
         pts[k] = project(rig.shape(W[k])[rig.landmark_vertices], rvec, tvec, cam.K)
+        if poses is not None:
+            poses.append((rvec, tvec))
     pts += rng.normal(0, noise_px, pts.shape)
     return cam, pts, times
 
@@ -69,6 +79,43 @@ def time_tracker(rig, cam, pts, times, prior, settings, repeat: int) -> tuple[fl
         best_cpu = max(best_cpu, len(pts) / max(time.process_time() - c0, 1e-9))
         err = float(np.mean([r.reprojection_error_px for r in res]))
     return best_wall, best_cpu, err
+
+
+def gaze_scene(rig, cam, poses, n_frames: int, noise_px: float = 1.0, seed: int = 1):
+    """True gaze (T, 2, 2) from the take's eye columns and the iris centres (T, 2, 3) they project to."""
+    from solver.tracking.gaze import EyeModel, gaze_from_livelink, ypr_direction
+
+    take = read_livelink_csv(shared_data_dir() / "captures/livelinkface/alexdjulin_rom/alex_rom_4.csv")
+    truth = gaze_from_livelink(take.eye_ypr[:n_frames])
+    model = EyeModel.from_rig(rig)
+    rng = np.random.default_rng(seed)
+    eyes = np.ones((len(truth), 2, 3))
+    for k, (rvec, tvec) in enumerate(poses):
+        iris = np.array([model.centres[e] + model.radius[e] * ypr_direction(*truth[k, e]) for e in range(2)])
+        eyes[k, :, :2] = project(iris, rvec, tvec, cam.K) + rng.normal(0, noise_px, (2, 2))
+    return truth, eyes
+
+
+def time_gaze(rig, cam, pts, times, prior, eyes, truth, repeat: int) -> tuple[float, float]:
+    """Best-of-``repeat`` CPU seconds per frame of the gaze step on the tracker's poses, and the
+    mean |error| (degrees) of the calibrated, smoothed gaze against the truth (after removing the
+    truth's own median, since calibration sets each performer's zero)."""
+    from solver.tracking.gaze import EyeModel, calibration_offset, raw_gaze, smooth_gaze
+
+    tracker = FaceTracker(rig, cam, prior, TrackerSettings())
+    res = [tracker.step(p, t) for p, t in zip(pts, times)]
+    rvecs = np.array([r.rvec for r in res]).reshape(-1, 3)
+    tvecs = np.array([r.tvec for r in res]).reshape(-1, 3)
+    best = float("inf")
+    for _ in range(repeat):
+        c0 = time.process_time()
+        model = EyeModel.from_rig(rig)
+        raw = raw_gaze(model, eyes, None, rvecs, tvecs, cam.K)   # as the session: pose only
+        gaze = smooth_gaze(raw[:, :, :2] - calibration_offset(raw), eyes[:, :, 2], times)
+        best = min(best, (time.process_time() - c0) / len(pts))
+    lens = np.nanmedian(raw[:, :, 2:], axis=0)   # where the lens is, on average, from each eye
+    err = np.degrees(np.abs((gaze - lens) - (truth - np.median(truth, axis=0))))
+    return best, float(np.nanmean(err))
 
 
 def compare_scipy(rig, cam, pts, times, n_frames: int = 40) -> None:
@@ -119,10 +166,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--noise", type=float, default=2.0)
     ap.add_argument("--compare-scipy", action="store_true", help="also time SciPy's bounded solvers on the fit")
+    ap.add_argument("--gaze", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the gaze step and the online solve with it (default on)")
     args = ap.parse_args()
     data = shared_data_dir() / "rigs/ict_facekit"
     rig = load_rig(data, data / "vertex_indices.json")
-    cam, pts, times = make_scene(rig, args.frames, args.noise)
+    poses: list = []
+    cam, pts, times = make_scene(rig, args.frames, args.noise, poses=poses)
     prior = RidgePrior(20.0)
     configs = [
         ("default: PnP on acquisition, joint GN, Kalman", TrackerSettings()),
@@ -137,6 +187,13 @@ def main() -> None:
     for name, settings in configs:
         wall, cpu, err = time_tracker(rig, cam, pts, times, prior, settings, args.repeat)
         print(f"{name:46s} {wall:6.0f} frames/s wall  {cpu:6.0f} frames/s CPU   reprojection {err:.2f} px")
+        if args.gaze and name.startswith("default"):
+            truth, eyes = gaze_scene(rig, cam, poses, len(pts))
+            per_frame, gerr = time_gaze(rig, cam, pts, times, prior, eyes, truth, args.repeat)
+            with_gaze = 1.0 / (1.0 / cpu + per_frame)
+            print(f"{'default + gaze (iris centres given)':46s} {'':6s}                  {with_gaze:6.0f} frames/s CPU"
+                  f"   gaze step {per_frame * 1e6:.0f} µs/frame, mean |gaze error| {gerr:.2f}° "
+                  f"(iris σ = 1 px)")
     if args.compare_scipy:
         compare_scipy(rig, cam, pts, times)
 

@@ -261,7 +261,7 @@ def _landmarks_for(args, i: int, video: str, settings):
                               reader.fps if reader.is_video else None, not reader.is_video, args.landmarks[i], video)
         log(f"{Path(video).name}: {len(track)} landmark frames from {args.landmarks[i]}")
         return track
-    track = run_steps(detect_steps(video, settings.detector, args.aam),
+    track = run_steps(detect_steps(video, settings.detector, args.aam, eyes=settings.gaze),
                       _progress_logger(f"{Path(video).name}: detecting"))
     log(f"{Path(video).name}: {len(track)} frames, face found on {len(track) - int(track.lost.sum())}")
     return track

@@ -78,6 +78,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("smooth_pose", "solve", label="Smooth Head Pose (Kalman)"),
     Option("actor_calibration", "solve", label="Actor Calibration"),
     Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s"),
+    Option("gaze", "solve", label="Gaze (Iris Tracking)"),
     # --- landmarks
     Option("detector", "landmarks", label="Detector"),
     # --- advanced: tracker internals

@@ -33,7 +33,10 @@ class TakeResult:
     calibration (:class:`~solver.actor.calibration.ActorFitReport`; None without). ``rejected`` (T,) marks frames whose landmarks could not be a face
     (:mod:`solver.landmarks.screening`; they count as lost, ``reject_reasons`` maps their frame index to
     why); ``warnings`` are one-line messages for the user (frames rejected, nothing solved, a
-    poor fit) that the CLI and the batch print on stderr.
+    poor fit) that the CLI and the batch print on stderr. ``gaze`` (T, 2, 2) each eye's yaw and
+    pitch in the head's frame, radians (row 0 the performer's right eye; NaN where unknown; None
+    when the take was solved without gaze; :mod:`solver.tracking.gaze`), ``gaze_offset`` (2, 2)
+    the per-performer calibration subtracted.
     """
 
     names: list[str]
@@ -61,6 +64,8 @@ class TakeResult:
     warnings: list[str] = field(default_factory=list)
     actor_rig: Rig | None = field(default=None, repr=False)
     actor_report: object | None = field(default=None, repr=False)
+    gaze: np.ndarray | None = None
+    gaze_offset: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:
@@ -123,7 +128,15 @@ class TakeResult:
         from .retarget.livelink import write_livelink_csv
 
         return write_livelink_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(),
-                                  head_convention="facecap", lost=lost)
+                                  self.livelink_eye_ypr(), head_convention="facecap", lost=lost)
+
+    def livelink_eye_ypr(self) -> np.ndarray | None:
+        """(T, 6) Live Link Face eye angles from :attr:`gaze` (None without gaze: written as 0)."""
+        if self.gaze is None:
+            return None
+        from .tracking.gaze import livelink_eye_ypr
+
+        return livelink_eye_ypr(self.gaze)
 
     def flagged_frames(self) -> np.ndarray:
         """Positions of solved frames whose reprojection error or pose jump is above the quality

@@ -102,7 +102,7 @@ class CaptureSession:
             result = yield from self._solve(iter(frames), len(frames), tracker, settings, take.label, chunk)
             result.actor_rig, result.actor_report = (actor, report) if report is not None else (None, None)
             result.warnings += [warning] if warning else []
-            return result
+            return self._gaze(result, take, settings)
         if settings.actor_calibration == "online":
             from .actor.calibration import OnlineActorCalibration
 
@@ -110,7 +110,22 @@ class CaptureSession:
                                              calibration_seconds=settings.actor_seconds)
         else:
             tracker = self._tracker(self.rig, settings)
-        return (yield from self._solve(screened, take.total, tracker, settings, take.label, chunk))
+        result = yield from self._solve(screened, take.total, tracker, settings, take.label, chunk)
+        return self._gaze(result, take, settings)
+
+    def _gaze(self, result: TakeResult, take: TakeSource, settings: CaptureSettings) -> TakeResult:
+        """With ``settings.gaze``: the take's gaze and eyeLook shapes from its iris centres
+        (:func:`solver.tracking.gaze.apply_gaze`; its time counts as solve time)."""
+        if not settings.gaze:
+            return result
+        from .tracking.gaze import apply_gaze
+
+        t0 = _time.perf_counter()
+        warning = apply_gaze(result, take.eyes, result.actor_rig or self.rig, take.lens_frames)
+        result.solve_seconds += _time.perf_counter() - t0
+        if warning and take.eyes is not None:   # a take with no eye data at all says nothing
+            result.warnings.append(warning)
+        return result
 
     def _screened(self, take: TakeSource) -> Iterator[tuple[int, float, "np.ndarray | None", str | None]]:
         """The take's frames with the reason each is rejected (None: kept; :mod:`solver.landmarks.screening`)."""

@@ -178,6 +178,10 @@ class CaptureSettings(TrackerSettings):
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
+    gaze : bool, default True
+        Solve where the eyes look from the iris centres (MediaPipe's iris points, or the pupil
+        located in the image for dlib), write the eight eyeLook shapes and the Live Link eye angles
+        from it (:mod:`solver.tracking.gaze`); off: the eyeLook shapes come from the 68 eye points.
     """
 
     jaw_mode: str = "contour"
@@ -186,6 +190,7 @@ class CaptureSettings(TrackerSettings):
     prior_lambda: float | None = None
     actor_calibration: str = "off"
     actor_seconds: float = 5.0
+    gaze: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -25,7 +25,8 @@ def take_for_clip(movie, props, reader) -> TakeSource:
     tracks = scene_io.read_landmark_tracks(movie, int(movie.frame_duration)) if props.use_clip_tracks else None
     size = (int(reader.width), int(reader.height))
     if tracks is None:
-        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None)
+        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None,
+                                     eyes=bool(getattr(props, "gaze", False)))
         take.fps = float(reader.fps)
         return take
     frames, pts = tracks

@@ -52,6 +52,9 @@ def register(subparsers) -> None:
     p.add_argument("--actor-out", metavar="NPZ",
                    help="with --actor-calibration: also write the performer's actor rig (reuse it with "
                         "--rig ACTOR.npz on the performer's other takes)")
+    p.add_argument("--gaze-lens-frames", metavar="FRAMES",
+                   help="with --gaze: frames (0-based video frame numbers, e.g. '0-20, 95') where the "
+                        "performer looks into the lens; they set the gaze's zero (default: the take's median)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     add_arguments(p)
     p.set_defaults(func=run)
@@ -91,9 +94,15 @@ def _take(args, settings):
     from ..landmarks.io import read_landmarks
     from ..take import TakeSource
 
+    from ..options import parse_frame_list
+
     if args.landmarks:
-        return TakeSource.from_track(read_landmarks(args.landmarks), args.landmarks)
-    return TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam)
+        take = TakeSource.from_track(read_landmarks(args.landmarks), args.landmarks)
+    else:
+        take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze)
+    if args.gaze_lens_frames:
+        take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
+    return take
 
 
 def run(args: argparse.Namespace) -> int:
