@@ -7,8 +7,8 @@ Prints frames per second for a few settings. Figures are noisy when other jobs s
 
 Gaze (``--gaze``, on by default): the take's own ARKit eye angles (``LeftEyeYaw…``) turn the ICT
 rig's eyeballs (:class:`solver.tracking.gaze.EyeModel`); their iris centres, projected with the head
-and σ = 1 px noise, are what MediaPipe's iris points give. The gaze step (:func:`~solver.tracking.gaze.raw_gaze`,
-calibration, :func:`~solver.tracking.gaze.smooth_gaze`) is timed on the tracker's own poses and
+and σ = 1 px noise, are what MediaPipe's iris points give. The gaze step as the session runs it (:func:`~solver.tracking.gaze.raw_gaze`,
+both calibrations, :func:`~solver.tracking.gaze.smooth_gaze`) is timed on the tracker's own poses and
 its error against the true angles printed; "with gaze" is the tracker and the gaze step together.
 Locating pupils in the image (dlib's Timm & Barth) is landmark detection, not timed here.
 
@@ -100,7 +100,7 @@ def time_gaze(rig, cam, pts, times, prior, eyes, truth, repeat: int) -> tuple[fl
     """Best-of-``repeat`` CPU seconds per frame of the gaze step on the tracker's poses, and the
     mean |error| (degrees) of the calibrated, smoothed gaze against the truth (after removing the
     truth's own median, since calibration sets each performer's zero)."""
-    from solver.tracking.gaze import EyeModel, calibration_offset, raw_gaze, smooth_gaze
+    from solver.tracking.gaze import EyeModel, calibrate_model, calibration_offset, raw_gaze, smooth_gaze
 
     tracker = FaceTracker(rig, cam, prior, TrackerSettings())
     res = [tracker.step(p, t) for p, t in zip(pts, times)]
@@ -109,8 +109,8 @@ def time_gaze(rig, cam, pts, times, prior, eyes, truth, repeat: int) -> tuple[fl
     best = float("inf")
     for _ in range(repeat):
         c0 = time.process_time()
-        model = EyeModel.from_rig(rig)
-        raw = raw_gaze(model, eyes, None, rvecs, tvecs, cam.K)   # as the session: pose only
+        solve = lambda m: raw_gaze(m, eyes, None, rvecs, tvecs, cam.K)   # noqa: E731  (as the session)
+        model, raw = calibrate_model(EyeModel.from_rig(rig), solve(EyeModel.from_rig(rig)), None, solve)
         gaze = smooth_gaze(raw[:, :, :2] - calibration_offset(raw), eyes[:, :, 2], times)
         best = min(best, (time.process_time() - c0) / len(pts))
     lens = np.nanmedian(raw[:, :, 2:], axis=0)   # where the lens is, on average, from each eye

@@ -362,7 +362,8 @@ def write_livelink_csv(path: str | os.PathLike, names, weights, times, head_ypr=
         take) or ``"facecap"`` (a solve's :func:`solver.geometry.rotations.rvec_to_ypr`, converted by
         :func:`head_ypr_to_livelink`). ``None`` → zeros, as the app writes with head rotation off.
     eye_ypr : (T, 6) ``LeftEyeYaw, LeftEyePitch, LeftEyeRoll, RightEyeYaw, RightEyePitch,
-        RightEyeRoll`` in the app's convention; ``None`` → zeros (facecap does not track gaze).
+        RightEyeRoll`` in the app's convention; ``None`` → zeros (a solve without gaze;
+        :func:`solver.tracking.gaze.livelink_eye_ypr` makes them from a solve's gaze).
     lost : how NaN cells (a solve's lost frames) are written, since the app never writes an empty
         cell. ``"hold"`` (default): every frame keeps its row (so positional readers stay in step
         with the video) and a lost value repeats the last tracked one (leading lost frames take the

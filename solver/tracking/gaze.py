@@ -328,6 +328,29 @@ def calibration_offset(raw: np.ndarray, frames: np.ndarray | None = None) -> np.
     return off
 
 
+def calibrate_model(model: EyeModel, raw: np.ndarray, frames, solve) -> tuple[EyeModel, np.ndarray]:
+    """The eyeball model moved to the performer's eyes, and ``solve(model)`` with it.
+
+    A performer's eyes sit some millimetres from the rig's (the iris centre lies above the corner
+    line, the corners' fit leaves a residual): seen as an angle that is a large constant (33–35° of
+    pitch on ``single_face.mp4``, ``benchmarks/bench_gaze.py``), and angles far from the eyeball's
+    front are compressed. So each
+    eyeball centre is first moved, in the head's frame, by ``r·(g_seen − g_lens)`` of the lens frames'
+    median directions, which puts the iris seen there where the eye looks into the lens; the small
+    angle offset left is :func:`calibration_offset`'s.
+    """
+    off = calibration_offset(raw, frames)
+    rows = raw if frames is None else raw[np.asarray(frames)]
+    lens = np.nanmedian(rows[:, :, 2:], axis=0) if np.isfinite(rows[:, :, 2]).any() else np.zeros((2, 2))
+    lens = np.nan_to_num(lens)
+    centres = model.centres.copy()
+    for e in range(2):
+        seen = ypr_direction(*(lens[e] + off[e]))
+        centres[e] = centres[e] + model.radius[e] * (seen - ypr_direction(*lens[e]))
+    moved = EyeModel(centres, model.radius.copy(), model.corners.copy())
+    return moved, solve(moved)
+
+
 def eyelook_weights(angles: np.ndarray, full_deg=EYELOOK_FULL_DEG) -> np.ndarray:
     """The eight eyeLook weights (T, 8) in :data:`EYELOOK_SHAPES` order from (T, 2, 2) yaw/pitch.
 
@@ -395,6 +418,9 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
             shown = ", ".join(map(str, list(lens_frames)[:5]))
             raise FacecapError(f"{result.label}: none of the frames marked as looking into the lens ({shown}) "
                                "has an iris centre; mark frames where the eyes are open and the face is tracked")
+    model = EyeModel.from_rig(rig)
+    model, raw = calibrate_model(model, raw, mask, lambda m: raw_gaze(m, E, None, result.rvecs, result.tvecs,
+                                                                   result.camera.K, result.lost))
     offset = calibration_offset(raw, mask)
     fps = result.settings.fps if result.settings is not None else 30.0
     result.gaze = smooth_gaze(raw[:, :, :2] - offset, E[:, :, 2], result.times, fps)

@@ -202,3 +202,28 @@ def test_plain_float_kalman_is_polykalman_order_one():
         else:
             z = rng.normal(0, 0.1, 2)
             np.testing.assert_allclose(a.update(z, t), b.update(z, t), atol=1e-12)
+
+
+def test_calibration_moves_a_misplaced_eyeball_to_the_performers_eye():
+    """The rig's eyeballs 4 mm too low and 2 mm to the side: raw angles carry a ~25° offset and a
+    compressed range; moved by the lens frames, a 25° glance reads 25° again (within 0.5°)."""
+    from solver.tracking.gaze import calibrate_model, raw_gaze
+    from tests.solver.synthetic_eyes import _project, eyeball_centres, gaze_direction
+
+    L = face_landmarks()
+    rvec, tvec = render([(0, 0), (0, 0)])[2:4]
+    truth = [(LENS, 0.0), (-LENS, 0.0)] * 3 + [(25.0, -15.0), (25.0, -15.0)]
+    iris = np.array([_project(eyeball_centres(L)[e % 2][None] + gaze_direction(*truth[e]), rvec, tvec)[0]
+                     for e in range(len(truth))]).reshape(-1, 2, 2)
+    eyes = np.concatenate([iris, np.ones((len(iris), 2, 1))], axis=2)
+    T = len(eyes)
+    rv, tv = np.tile(rvec, (T, 1)), np.tile(tvec, (T, 1))
+    model = EyeModel.from_corners(L)
+    model.centres = model.centres + [[0.2, -0.4, 0.0], [0.2, -0.4, 0.0]]
+    solve = lambda m: raw_gaze(m, eyes, None, rv, tv, K)   # noqa: E731
+    raw = solve(model)
+    assert np.degrees(raw[0, 0, 1] - raw[0, 0, 3]) < -20          # looks far up while at the lens
+    lens_frames = np.array([True] * 3 + [False])
+    _moved, raw = calibrate_model(model, raw, lens_frames, solve)
+    got = np.degrees(raw[3, :, :2] - calibration_offset(raw, lens_frames))
+    np.testing.assert_allclose(got, [[25, -15], [25, -15]], atol=0.5)
