@@ -12,7 +12,9 @@ import bpy
 import cv2
 import numpy as np
 
-from . import keyframes, livelink_io
+from solver.errors import FacecapError
+
+from . import compat, keyframes, livelink_io
 from .livelink_io import SOLVED_TAG  # noqa: F401  (part of this module's API)
 from .scene_io import FIT_COLOR, FIT_PREFIX, setup_blender_camera, write_landmark_tracks
 
@@ -69,7 +71,7 @@ def camera_from_rig_matrices(rvecs: np.ndarray, tvecs: np.ndarray, unit_scale: f
 
 def bake_result(scene, obj, key_names, result, action_name: str, replace: bool = False,
                 interpolation: str = "LINEAR", head_pose: str = "NONE", cam_obj=None,
-                clip=None) -> dict:
+                clip=None, eye_targets=None) -> dict:
     """Write a :class:`solver.result.TakeResult` into new Actions; returns what was written.
 
     The shape-key Action also keys the solved head pose as the Live Link Face channels
@@ -78,6 +80,7 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
     (:func:`.livelink_io.tag_action`), so it exports as a Live Link Face take with its head pose.
     With ``clip``, the solved landmarks projected into the image are also written as the
     ``FaceCapFit.*`` tracks (locked, orange): the fit drawn over the footage in the clip editor.
+    With ``eye_targets`` (:func:`bake_eyes`) and a solve with gaze, the eyes are keyed too.
     """
     frames = keyframes.scene_frames(scene, result.times)
     if clip is not None and result.projected is not None:
@@ -95,7 +98,90 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
         out["pose_action"] = bake_head_pose(scene, obj, cam_obj, result, frames, head_pose,
                                             f"{action_name}_head" if head_pose == "OBJECT"
                                             else f"{action_name}_camera", replace, interpolation)
+    if eye_targets and result.gaze is not None:
+        out["eye_actions"] = bake_eyes(scene, obj, result, frames, eye_targets, action_name, replace,
+                                       interpolation)
     return out
+
+
+def gaze_rotations(gaze: np.ndarray, head_world: np.ndarray, eye_world: np.ndarray,
+                   space_from_world: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) rotations, in a target's channel space, that turn one eye from its current pose by
+    the solved gaze ``(T, 2)`` yaw/pitch (a row of :attr:`solver.result.TakeResult.gaze`; NaN
+    rows stay NaN).
+
+    The gaze rotation ``G = Ry(yaw)·Rx(pitch)`` is in the rig's mesh frame (the solver's frame is
+    the mesh's local one); ``head_world`` (3, 3) is the rig object's world rotation, ``eye_world``
+    (3, 3) the eye's current world rotation and ``space_from_world`` (3, 3) the rotation from world
+    to the space its rotation channels live in (the object's parent, or the bone's parent pose
+    space). The eye's new world rotation is ``H·G·Hᵀ · eye_world``, expressed in that space.
+    """
+    out = np.full((len(gaze), 3, 3), np.nan)
+    H = head_world
+    for k, (yaw, pitch) in enumerate(np.asarray(gaze, np.float64)):
+        if not (np.isfinite(yaw) and np.isfinite(pitch)):
+            continue
+        cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+        G = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]) @ np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+        out[k] = space_from_world @ (H @ G @ H.T) @ eye_world
+    return out
+
+
+def _rotation(m) -> np.ndarray:
+    """The pure rotation (3, 3) of a Blender 4×4 / 3×3 matrix (scale removed)."""
+    return np.array(m.to_quaternion().to_matrix())
+
+
+def bake_eyes(scene, rig_obj, result, frames, targets, name: str, replace: bool, interpolation: str) -> list:
+    """Key the solved gaze onto eye objects or bones: ``targets`` = ``[(object, bone name or ""),
+    (…)]`` for the performer's right and left eye (object None: that eye is skipped). Each target's
+    ``rotation_quaternion`` is keyed at the take's true ``frames`` (its current pose is the rest the
+    gaze turns it from), into a new Action per target object (``<name>_eyes``); returns them."""
+    from mathutils import Matrix
+
+    if result.gaze is None:
+        return []
+    bpy.context.view_layer.update()
+    head = _rotation(rig_obj.matrix_world)
+    by_object: dict = {}
+    for e, (obj, bone) in enumerate(targets):
+        if obj is None:
+            continue
+        if bone:
+            pb = obj.pose.bones.get(bone)
+            if pb is None:
+                raise FacecapError(f"{obj.name} has no bone {bone!r} to key the eye on")
+            arm = _rotation(obj.matrix_world)
+            eye_world = arm @ _rotation(pb.matrix)
+            # basis = (pose matrix without basis)⁻¹ · pose matrix: the bone's parent pose space
+            rest_space = _rotation(pb.matrix) @ _rotation(pb.matrix_basis).T
+            space = rest_space.T @ arm.T
+            path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].rotation_quaternion'
+            pb.rotation_mode = "QUATERNION"
+        else:
+            eye_world = _rotation(obj.matrix_world)
+            basis = _rotation(obj.matrix_basis)
+            space = basis @ eye_world.T          # world → the space of the object's own channels
+            path = "rotation_quaternion"
+            obj.rotation_mode = "QUATERNION"
+        R = gaze_rotations(result.gaze[:, e], head, eye_world, space)
+        quats = np.full((len(R), 4), np.nan)
+        for k in np.flatnonzero(np.isfinite(R[:, 0, 0])):
+            quats[k] = Matrix(R[k].tolist()).to_quaternion()
+        by_object.setdefault(obj, []).append((path, keyframes._continuous_quaternions(quats)))
+    actions = []
+    for obj, channels in by_object.items():
+        action = keyframes.new_action(f"{name}_eyes" if len(by_object) == 1 else f"{name}_eyes_{obj.name}",
+                                      replace=replace)
+        container, slot = compat.fcurve_container(action, "OBJECT", action.name)
+        for path, q in channels:
+            keep = np.isfinite(q).all(axis=1)
+            for i in range(4):
+                keyframes.write_fcurve(container, path, np.asarray(frames, np.float64)[keep], q[keep, i],
+                                       index=i, group="FaceCap Gaze", interpolation=interpolation)
+        keyframes.assign_action(obj, action, slot)
+        actions.append(action)
+    return actions
 
 
 def bake_head_pose(scene, obj, cam_obj, result, frames, mode: str, name: str, replace: bool,

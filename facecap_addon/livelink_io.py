@@ -129,10 +129,13 @@ def take_from_result(result, frames, scene=None, label: str | None = None) -> Ke
     head = head_ypr_to_livelink(result.head_ypr())
     rate = scene_rate(scene)
     frames = np.asarray(frames, dtype=np.float64)
+    channels = {n: head[:, i] for i, n in enumerate(HEAD_COLUMNS)}
+    eyes = result.livelink_eye_ypr()     # the solved gaze, when the solve had it
+    if eyes is not None:
+        channels.update({n: eyes[:, i] for i, n in enumerate(EYE_COLUMNS)})
     return KeyedTake(names=list(result.names), weights=np.asarray(result.weights, dtype=np.float64),
                      frames=frames, rate=rate, frame_start=float(frames[0] - result.times[0] * rate),
-                     start=0.0, channels={n: head[:, i] for i, n in enumerate(HEAD_COLUMNS)},
-                     label=label or result.label, solved=True)
+                     start=0.0, channels=channels, label=label or result.label, solved=True)
 
 
 def tag_action(action, take: KeyedTake) -> None:

@@ -222,6 +222,13 @@ def draw_solve(layout, context):
     layout.prop(s, "head_pose")
     if s.head_pose != "NONE":
         layout.prop(s, "camera_object")
+    if getattr(s, "gaze", False):
+        for side in ("right", "left"):
+            row = layout.row(align=True)
+            row.prop(s, f"eye_{side}_object")
+            target = getattr(s, f"eye_{side}_object")
+            if target is not None and target.type == "ARMATURE":
+                row.prop_search(s, f"eye_{side}_bone", target.data, "bones", text="")
     row = layout.row()
     row.scale_y = 1.5
     row.enabled = not s.running

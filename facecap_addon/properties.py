@@ -233,6 +233,18 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     camera_object: PointerProperty(type=bpy.types.Object, name="Camera", poll=_is_camera,
                                    description="Camera for the head pose and overlay "
                                                "(default: the scene camera, created if missing)")
+    eye_right_object: PointerProperty(
+        type=bpy.types.Object, name="Right Eye",
+        description="The performer's right eye: an object, or an armature with the bone below, "
+                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
+    eye_right_bone: StringProperty(name="Bone", default="",
+                                   description="Bone of the right-eye armature (empty: the object itself)")
+    eye_left_object: PointerProperty(
+        type=bpy.types.Object, name="Left Eye",
+        description="The performer's left eye: an object, or an armature with the bone below, "
+                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
+    eye_left_bone: StringProperty(name="Bone", default="",
+                                  description="Bone of the left-eye armature (empty: the object itself)")
     # --- Live Link Face and retarget
     source_action: PointerProperty(
         type=bpy.types.Action, name="Take Action", poll=_is_shape_key_action,

@@ -68,7 +68,9 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
         cam_obj = None
         if head != "NONE":
             cam_obj = scene_io.setup_blender_camera(scene, camera, movie)
-        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie)
+        eyes = [(s.eye_right_object, s.eye_right_bone), (s.eye_left_object, s.eye_left_bone)]
+        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie,
+                          eye_targets=eyes if any(o is not None for o, _ in eyes) else None)
         report = write_quality_beside_blend(result, out["action"].name)
         err = result.mean_reprojection_px
         s.last_error_px = err if np.isfinite(err) else -1.0
