@@ -227,3 +227,31 @@ def test_calibration_moves_a_misplaced_eyeball_to_the_performers_eye():
     _moved, raw = calibrate_model(model, raw, lens_frames, solve)
     got = np.degrees(raw[3, :, :2] - calibration_offset(raw, lens_frames))
     np.testing.assert_allclose(got, [[25, -15], [25, -15]], atol=0.5)
+
+
+def test_solve_command_reads_iris_columns_and_writes_live_link_eye_angles(tmp_path, capsys):
+    import json
+
+    from solver.cli import main
+    from solver.landmarks.io import LandmarkTrack, write_landmarks_csv
+
+    gazes = [AT_LENS] * 8 + [(20, 0)] * 6
+    take = _take(gazes)
+    pts = np.array([p for _, _, p in take.frames])
+    eyes = np.array([take.eyes[k] for k in range(len(gazes))])
+    write_landmarks_csv(tmp_path / "lm.csv", LandmarkTrack(np.arange(len(gazes)), np.arange(len(gazes)) / 30,
+                                                           pts, *SIZE, eyes=eyes))
+    _eye_rig().save(tmp_path / "rig.npz")
+    (tmp_path / "cam.json").write_text(json.dumps(dict(fx=800, fy=800, cx=319.5, cy=239.5, width=640, height=480)))
+    base = ["solve", "--rig", str(tmp_path / "rig.npz"), "--landmarks", str(tmp_path / "lm.csv"),
+            "--camera", str(tmp_path / "cam.json"), "--prior-method", "ridge", "--jaw-mode", "fixed",
+            "--format", "llf", "--no-quality", "--quiet"]
+    assert main(base + ["--out", str(tmp_path / "on.csv"), "--gaze-lens-frames", "0-7"]) == 0
+    on = read_livelink_csv(tmp_path / "on.csv")
+    yaw = -on.eye_ypr[:, 0]                                      # LeftEyeYaw = −(facecap yaw)
+    assert np.degrees(yaw[-1]) == pytest.approx(20, abs=3)
+    assert on.weights[-1, on.names.index("EyeLookOutLeft")] > 0.4
+    assert main(base + ["--out", str(tmp_path / "off.csv"), "--no-gaze"]) == 0
+    assert not read_livelink_csv(tmp_path / "off.csv").eye_ypr.any()
+    assert main(base + ["--out", str(tmp_path / "bad.csv"), "--gaze-lens-frames", "a-b"]) == 2
+    assert "--gaze-lens-frames" in capsys.readouterr().err
