@@ -128,7 +128,7 @@ class TakeResult:
         from .retarget.livelink import write_livelink_csv
 
         return write_livelink_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(),
-                                  self.livelink_eye_ypr(), head_convention="facecap", lost=lost)
+                                  eye_ypr=self.livelink_eye_ypr(), head_convention="facecap", lost=lost)
 
     def livelink_eye_ypr(self) -> np.ndarray | None:
         """(T, 6) Live Link Face eye angles from :attr:`gaze` (None without gaze: written as 0)."""

@@ -30,8 +30,8 @@ the project's :class:`~solver.tracking.kalman.PolyKalman` in plain floats). One
 eye alone updates the conjugate gaze with the last vergence and leaves the vergence alone, so one
 lost or wrong iris cannot make the two eyes fly apart.
 
-**Calibration** (:func:`calibrate`): looking into the lens is the reference. Per performer (a
-constant per eye and angle) the offset is chosen so that the frames where the performer looks into
+**Calibration** (:func:`calibrate_model`, then :func:`calibration_offset`): looking into the lens
+is the reference. Per performer the eyeballs are moved, then a constant per eye and angle is chosen so that the frames where the performer looks into
 the lens get the lens's own direction from each eye (for a face squarely in front of the camera ≈ 0):
 by default the take's median (most takes look at the lens most of the time), or frames the user marks.
 
@@ -309,7 +309,7 @@ def smooth_gaze(angles: np.ndarray, confidence: np.ndarray, times: np.ndarray, f
 def calibration_offset(raw: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
     """(2, 2) per-eye yaw/pitch offset that makes the chosen frames look into the lens.
 
-    ``raw`` is (T, 2, 4) from :func:`gaze_track`; ``frames`` a boolean mask or positions of the frames
+    ``raw`` is (T, 2, 4) from :func:`raw_gaze`; ``frames`` a boolean mask or positions of the frames
     where the performer looks into the lens (None: every frame, i.e. the take's median). An eye
     seen in none of them gets the other eye's offset, or 0.
     """
@@ -334,17 +334,21 @@ def calibrate_model(model: EyeModel, raw: np.ndarray, frames, solve) -> tuple[Ey
     A performer's eyes sit some millimetres from the rig's (the iris centre lies above the corner
     line, the corners' fit leaves a residual): seen as an angle that is a large constant (33–35° of
     pitch on ``single_face.mp4``, ``benchmarks/bench_gaze.py``), and angles far from the eyeball's
-    front are compressed. So each
-    eyeball centre is first moved, in the head's frame, by ``r·(g_seen − g_lens)`` of the lens frames'
-    median directions, which puts the iris seen there where the eye looks into the lens; the small
-    angle offset left is :func:`calibration_offset`'s.
+    front are compressed. So each eyeball centre is first moved, in the head's frame, by
+    ``r·(g_seen − g_lens)`` of the lens frames' median directions, which puts the iris seen there
+    where the eye looks into the lens; the small angle offset left is :func:`calibration_offset`'s.
+    ``solve(model)`` returns :func:`raw_gaze` for a model; ``frames`` as in :func:`calibration_offset`.
     """
     off = calibration_offset(raw, frames)
     rows = raw if frames is None else raw[np.asarray(frames)]
-    lens = np.nanmedian(rows[:, :, 2:], axis=0) if np.isfinite(rows[:, :, 2]).any() else np.zeros((2, 2))
-    lens = np.nan_to_num(lens)
+    lens = np.zeros((2, 2))
+    for e in range(2):   # an eye never seen keeps its place (no all-NaN median)
+        if np.isfinite(rows[:, e, 2]).any():
+            lens[e] = np.nanmedian(rows[:, e, 2:], axis=0)
     centres = model.centres.copy()
     for e in range(2):
+        if not np.isfinite(rows[:, e, 2]).any():
+            continue
         seen = ypr_direction(*(lens[e] + off[e]))
         centres[e] = centres[e] + model.radius[e] * (seen - ypr_direction(*lens[e]))
     moved = EyeModel(centres, model.radius.copy(), model.corners.copy())
