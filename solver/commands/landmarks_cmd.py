@@ -16,7 +16,10 @@ from ..settings import DETECTORS, CaptureSettings
 HELP = """\
 Detect and track 68-point iBUG landmarks in a video (or one image) and write them to a landmark file:
 the solver's CSV (frame,time,x0,y0,…,x67,y67; pixels, 0-based; empty cells = lost frame), .json, or
-.pts (one image). Lost frames (no face) are kept as empty rows.
+.pts (one image). Lost frames (no face) are kept as empty rows. Videos also get each eye's iris
+centre and confidence (iris_rx,iris_ry,iris_rc,iris_lx,iris_ly,iris_lc: MediaPipe's iris points, or
+the pupil located in the image for dlib; empty for a closed eye), which the solve's gaze uses;
+--no-iris leaves them out.
 
 Licence note: the default 'mediapipe' detector (Face Mesh reduced to 68 points) is Apache-2.0. '--detector
 dlib' uses dlib's 68-point model trained on the iBUG 300-W data set, which is for NON-COMMERCIAL use only.
@@ -38,6 +41,8 @@ def register(subparsers) -> None:
                    help="write raw landmarks (default: Kalman-smoothed, solver.tracking.kalman.LandmarkKalman)")
     p.add_argument("--no-cnn", action="store_true",
                    help="dlib only: never fall back to the slow CNN face detector when HOG finds no face")
+    p.add_argument("--iris", action=argparse.BooleanOptionalAction, default=True,
+                   help="videos: also write the iris centres (the solve's gaze; default on)")
     p.add_argument("--fps", type=float, help="frame rate of an image folder (default 30)")
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--overlay", help="also write a PNG contact sheet of a few frames with the points drawn")
@@ -140,10 +145,11 @@ def run(args) -> int:
     tiles: list[np.ndarray] = []
     progress = ProgressLine(total)
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
+    eyes: dict[int, np.ndarray] | None = {} if args.iris else None
     n = lost = 0
     t0 = time.perf_counter()
     # Stream: one decoded frame at a time; CSV rows go straight to a temporary file (atomic at the end).
-    csv_writer = LandmarkCsvWriter(out, reader.width, reader.height) if ext == ".csv" else None
+    csv_writer = LandmarkCsvWriter(out, reader.width, reader.height, eyes=args.iris) if ext == ".csv" else None
     try:
         if csv_writer:
             csv_writer.__enter__()
@@ -151,6 +157,8 @@ def run(args) -> int:
             pts = source.process(frame.image, frame.index)
             if pts is not None and aam is not None:
                 pts = np.asarray(aam.refine(frame.image, pts), dtype=np.float64)
+            if eyes is not None and pts is not None:
+                eyes[frame.index] = source.eyes(frame.image, pts)   # from the unsmoothed lids
             if smoother is not None:
                 if pts is None:
                     smoother.reset()  # no smoothing across a loss: the face may come back elsewhere
@@ -159,7 +167,7 @@ def run(args) -> int:
             if pts is None:
                 lost += 1
             if csv_writer:
-                csv_writer.write(frame.index, frame.time, pts)
+                csv_writer.write(frame.index, frame.time, pts, None if eyes is None else eyes.get(frame.index))
             else:
                 json_rows.append((frame.index, frame.time, pts))
             if frame.index in wanted:
@@ -180,7 +188,7 @@ def run(args) -> int:
     if n == 0:
         raise InputFileError(f"{args.video}: no frames decoded")
     if not csv_writer:
-        write_landmarks(out, LandmarkTrack.from_frames(json_rows, reader.width, reader.height))
+        write_landmarks(out, LandmarkTrack.from_frames(json_rows, reader.width, reader.height, eyes=eyes))
     if args.overlay and tiles:
         write_png(args.overlay, contact_sheet(tiles), compression=9)
     mode = args.detector + (" + AAM" if aam is not None else "") + (", raw" if args.no_smooth else ", smoothed")

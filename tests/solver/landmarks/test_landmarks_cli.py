@@ -13,7 +13,7 @@ from tests.conftest import shared_path
 from solver.cli import main
 from solver.commands.landmarks_cmd import ProgressLine
 from solver.evaluation.figures import contact_sheet, face_tile
-from solver.landmarks.io import SOLVER_COLUMNS, read_landmarks
+from solver.landmarks.io import IRIS_COLUMNS, SOLVER_COLUMNS, read_landmarks
 
 
 def run_cli(capsys, *argv):
@@ -45,9 +45,17 @@ def test_video_summary_and_columns(video_runs):
     assert "landmarks: 72 frames, 0 lost," in stdout and "frames/s" in stdout
     lines = out.read_text().splitlines()
     assert lines[0] == "# width=640 height=360"
-    assert lines[1].split(",") == SOLVER_COLUMNS
+    assert lines[1].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS
     track = read_landmarks(out)
     assert len(track) == 72 and not track.lost.any()
+    # iris centres on (nearly) every frame, each inside its eye's lid contour
+    seen = np.isfinite(track.eyes[:, :, 0])
+    assert seen.mean() > 0.9
+    for e in range(2):
+        lids = track.points[:, 36 + 6 * e: 42 + 6 * e]
+        inside = [cv2.pointPolygonTest(lids[k].astype(np.float32), tuple(map(float, track.eyes[k, e, :2])), False) >= 0
+                  for k in np.flatnonzero(seen[:, e])]
+        assert np.mean(inside) > 0.95
     np.testing.assert_allclose(track.times, np.arange(72) / 30, atol=1e-5)
 
 
@@ -82,6 +90,9 @@ def test_image_to_pts_and_json(tmp_path, capsys):
     code, out, err = run_cli(capsys, "--video", video, "--out", tmp_path / "v.json", "--max-frames", 5)
     assert code == 0 and "5 frames" in out
     assert len(read_landmarks(tmp_path / "v.json")) == 5
+    assert read_landmarks(tmp_path / "v.json").eyes.shape == (5, 2, 3)
+    code, out, err = run_cli(capsys, "--video", video, "--out", tmp_path / "n.csv", "--max-frames", 2, "--no-iris")
+    assert code == 0 and read_landmarks(tmp_path / "n.csv").eyes is None
 
 
 def test_errors_are_one_line(tmp_path, capsys):
