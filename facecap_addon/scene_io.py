@@ -159,6 +159,54 @@ def write_landmark_tracks(clip, frames, points, prefix: str = TRACK_PREFIX, colo
         markers.foreach_set("mute", np.array([int(f) not in keep for f in fr], dtype=bool))
 
 
+#: The two iris-centre tracks (the performer's right and left eye; :mod:`solver.landmarks.eyes`).
+IRIS_TRACKS = ("FaceCapIris.R", "FaceCapIris.L")
+
+
+def write_iris_tracks(clip, frames, eyes) -> None:
+    """Set the clip's two iris tracks to ``eyes`` (T, 2, 3) (x, y pixels and confidence) at video
+    ``frames``; an eye without a centre gets no marker (or a muted one: Blender keeps a track's
+    last marker). The confidence is not kept (markers have none): a stored centre reads back as 1."""
+    eyes = np.asarray(eyes, dtype=np.float64).reshape(-1, 2, 3)
+    tracks = _tracking_tracks(clip)
+    w, h = clip.size
+    frames = np.asarray(frames, dtype=np.int64) + 1        # clip frames are 1-based
+    for e, name in enumerate(IRIS_TRACKS):
+        good = np.flatnonzero(np.isfinite(eyes[:, e]).all(axis=1))
+        if good.size == 0 and tracks.get(name) is None:
+            continue
+        track = tracks.get(name) or tracks.new(name=name, frame=int(frames[good[0]]))
+        track.select = False
+        markers = track.markers
+        for k in good:
+            markers.insert_frame(int(frames[k]), co=(float((eyes[k, e, 0] + 0.5) / w),
+                                                     float(1.0 - (eyes[k, e, 1] + 0.5) / h)))
+        keep = set(int(f) for f in frames[good])
+        for f in [m.frame for m in markers if m.frame not in keep]:
+            if len(markers) > 1:
+                markers.delete_frame(f)
+        for m in markers:
+            m.mute = m.frame not in keep
+
+
+def read_iris_tracks(clip, n_frames: int | None = None) -> np.ndarray | None:
+    """(T, 2, 3) iris centres from the clip's iris tracks (NaN rows where an eye has no enabled
+    marker; confidence 1), or None when the clip has neither track."""
+    tracks = _tracking_tracks(clip)
+    found = [tracks.get(name) for name in IRIS_TRACKS]
+    if all(t is None for t in found):
+        return None
+    w, h = clip.size
+    n = int(n_frames or clip.frame_duration)
+    out = np.full((n, 2, 3), np.nan)
+    for e, track in enumerate(found):
+        for m in (track.markers if track is not None else []):
+            k = m.frame - 1
+            if not m.mute and 0 <= k < n:
+                out[k, e] = (m.co[0] * w - 0.5, (1.0 - m.co[1]) * h - 0.5, 1.0)
+    return out
+
+
 #: Custom property of a clip holding the true time (s) of each tracked frame, as the landmark
 #: source gave it (a variable-rate video, an image folder, a landmark file's time stamps).
 TIMES_PROPERTY = "facecap_times"

@@ -36,10 +36,12 @@ class FACECAP_OT_detect_landmarks(StepOperator, bpy.types.Operator):
         movie = clip(context)
         checked_reader(movie)
         aam = load_aam(abspath(s.aam_path)) if self.use_aam else None
-        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam)
+        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam, eyes=bool(getattr(s, "gaze", True)))
 
         def finish(track):
             scene_io.write_landmark_tracks(movie, track.frames, track.points)
+            if track.eyes is not None:      # the iris centres, for the solve's gaze
+                scene_io.write_iris_tracks(movie, track.frames, track.eyes)
             scene_io.store_track_times(movie, track.times)
             frames = track.frames
             lost = int(track.lost.sum())

@@ -20,8 +20,8 @@ from .prior import prior_file
 
 
 def take_for_clip(movie, props, reader) -> TakeSource:
-    """The take of a clip: its 68 FaceCap tracks (the user's corrections) when present and wanted,
-    else landmarks detected from the video on the fly."""
+    """The take of a clip: its 68 FaceCap tracks (the user's corrections) and iris tracks when
+    present and wanted, else landmarks (and, with gaze, iris centres) detected from the video."""
     tracks = scene_io.read_landmark_tracks(movie, int(movie.frame_duration)) if props.use_clip_tracks else None
     size = (int(reader.width), int(reader.height))
     if tracks is None:
@@ -31,7 +31,11 @@ def take_for_clip(movie, props, reader) -> TakeSource:
         return take
     frames, pts = tracks
     times = scene_io.track_times(movie, frames, float(reader.fps))
-    return TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    take = TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    eyes = scene_io.read_iris_tracks(movie, len(frames))
+    if eyes is not None:        # iris centres stored by Detect Landmarks: the solve's gaze
+        take.eyes = {int(f): eyes[i] for i, f in enumerate(frames) if np.isfinite(eyes[i, :, 0]).any()}
+    return take
 
 
 def no_prior_warning(s, has_prior_file: bool) -> str:

@@ -102,3 +102,36 @@ def test_a_solve_with_gaze_keys_the_live_link_eye_channels(scene):
     take = livelink_io.take_from_result(result, FRAMES, bpy.context.scene)
     np.testing.assert_allclose(take.channels["LeftEyeYaw"], -GAZE[:, 1, 0])
     np.testing.assert_allclose(take.channels["RightEyePitch"], GAZE[:, 0, 1])
+
+
+def test_iris_tracks_round_trip_and_feed_the_clip_take(tmp_path):
+    from tests.addon.test_addon_helpers import make_landmarks, make_video
+
+    from facecap_addon import scene_io
+    from facecap_addon.operators.common import checked_reader
+    from facecap_addon.operators.solve import take_for_clip
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    T = 6
+    assert bpy.ops.facecap.load_video(filepath=str(make_video(tmp_path / "t.mp4", T))) == {"FINISHED"}
+    scene = bpy.context.scene
+    clip = scene.facecap.clip
+    _w, pts, _cam = make_landmarks(make_rig(), T)
+    scene_io.write_landmark_tracks(clip, np.arange(T), pts)
+    assert scene_io.read_iris_tracks(clip, T) is None           # a clip tracked before gaze: none
+    eyes = np.full((T, 2, 3), np.nan)
+    eyes[:, 0] = np.c_[40 + np.arange(T), 50.5 + np.zeros(T), np.full(T, 0.8)]
+    eyes[1:4, 1] = [[100.25, 48.0, 1.0]] * 3
+    scene_io.write_iris_tracks(clip, np.arange(T), eyes)
+    back = scene_io.read_iris_tracks(clip, T)
+    np.testing.assert_allclose(back[:, :, :2], eyes[:, :, :2], atol=1e-3)
+    assert np.isnan(back[0, 1]).all() and back[2, 0, 2] == 1.0
+    eyes[:, 0] = np.nan                                        # rewrite: the right eye lost
+    eyes[0, 0] = (10.0, 10.0, 1.0)
+    scene_io.write_iris_tracks(clip, np.arange(T), eyes)
+    back = scene_io.read_iris_tracks(clip, T)
+    assert np.isfinite(back[0, 0]).all() and np.isnan(back[1:, 0]).all()
+    scene.facecap.use_clip_tracks = True
+    take = take_for_clip(clip, scene.facecap, checked_reader(clip))
+    assert sorted(take.eyes) == [0, 1, 2, 3]
+    np.testing.assert_allclose(take.eyes[2][1, :2], [100.25, 48.0], atol=1e-3)
