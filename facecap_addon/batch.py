@@ -329,6 +329,8 @@ def run(args) -> int:
             clip = scene_io.load_clip(os.path.abspath(video), scene)
             scene_io.write_landmark_tracks(clip, track.frames, track.points)
             scene_io.store_track_times(clip, track.times)
+            if track.eyes is not None:
+                scene_io.write_iris_tracks(clip, track.frames, track.eyes)
         if i == 0 and (args.match_scene or new_scene):
             n_frames = clip.frame_duration if clip is not None else len(track)
             scene_io.match_scene_to_video(scene, float(reader.fps), n_frames, size)
@@ -340,6 +342,7 @@ def run(args) -> int:
         for k, (obj, rig, keys) in enumerate(rigs):
             name = take_name if len(rigs) == 1 else f"{take_name}_{obj.name}"
             take = TakeSource.from_arrays(track.points, track.times, track.frames, size, float(reader.fps), name)
+            take.eyes = track.eyes_by_frame()      # iris centres (detected, or the file's columns)
             t0 = time.perf_counter()
             result = CaptureSession(rig, camera, priors[k], settings).run(
                 take, _progress_logger(f"{take_name} → {obj.name}: solving"))

@@ -189,6 +189,13 @@ def test_ict_facekit_real_video(tmp_path):
     curves = keyframes.read_shape_key_curves(bpy.data.actions["single_face"])
     assert len(curves) == 53 and all(len(f) == 72 for f, _v in curves.values())
     assert "single_face_head" in bpy.data.actions
+    # gaze (on by default): iris tracks in the clip, the Live Link eye channels on the Action
+    from facecap_addon import scene_io
+
+    eyes = scene_io.read_iris_tracks(bpy.data.movieclips[0], 72)
+    assert eyes is not None and np.isfinite(eyes[:, :, 0]).mean() > 0.9
+    yaw = [fc for fc in keyframes.iter_fcurves(bpy.data.actions["single_face"]) if fc.data_path == '["LeftEyeYaw"]']
+    assert yaw and np.ptp(keyframes.fcurve_keys(yaw[0])[1]) > 0
 
 
 def test_camera_file_passes_through(case, tmp_path):
