@@ -273,7 +273,7 @@ class GazeFilter:
 
     def step(self, raw: np.ndarray, confidence: np.ndarray, time: float | None = None) -> np.ndarray:
         (ry, rp), (ly, lp) = raw.tolist()
-        seen = (ry == ry and rp == rp, ly == ly and lp == lp)   # not NaN, without NumPy calls
+        seen = (not (math.isnan(ry) or math.isnan(rp)), not (math.isnan(ly) or math.isnan(lp)))
         time = None if time is None else float(time)
         if not any(seen):
             self.lost += 1

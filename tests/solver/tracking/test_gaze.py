@@ -50,7 +50,7 @@ def test_mediapipe_style_exact_centres_give_exact_angles():
 
     L = face_landmarks()
     for head in HEADS:
-        img, pts, rvec, tvec, _ = render([(0, 0), (0, 0)], head)
+        _img, pts, rvec, tvec, _ = render([(0, 0), (0, 0)], head)
         for yaw, pitch in [(12, -7), (-28, 15)]:
             g = gaze_direction(yaw, pitch)
             iris = _project(eyeball_centres(L) + 1.0 * g, rvec, tvec)
