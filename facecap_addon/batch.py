@@ -292,7 +292,8 @@ def _landmarks_for(args, i: int, video: str, settings):
         log(f"{Path(video).name}: {len(track)} landmark frames from {args.landmarks[i]}")
         return track
     # only the frames to solve are detected (--start/--end)
-    steps = detect_steps(video, settings.detector, args.aam, 1, settings.frame_start, settings.frame_end)
+    steps = detect_steps(video, settings.detector, args.aam, 1, settings.frame_start, settings.frame_end,
+                         eyes=settings.gaze)
     track = run_steps(steps,
                       _progress_logger(f"{Path(video).name}: detecting"))
     log(f"{Path(video).name}: {len(track)} frames, face found on {len(track) - int(track.lost.sum())}")
@@ -361,6 +362,8 @@ def run(args) -> int:
             clip = scene_io.load_clip(os.path.abspath(video), scene)
             scene_io.write_landmark_tracks(clip, track.frames, track.points)
             scene_io.store_track_times(clip, track.times)
+            if track.eyes is not None:
+                scene_io.write_iris_tracks(clip, track.frames, track.eyes)
         if i == 0 and (args.match_scene or new_scene):
             n_frames = clip.frame_duration if clip is not None else len(track)
             scene_io.match_scene_to_video(scene, float(reader.fps), n_frames, size)
@@ -372,6 +375,7 @@ def run(args) -> int:
         for k, (obj, rig, keys) in enumerate(rigs):
             name = take_name if len(rigs) == 1 else f"{take_name}_{obj.name}"
             take = TakeSource.from_arrays(track.points, track.times, track.frames, size, float(reader.fps), name)
+            take.eyes = track.eyes_by_frame()      # iris centres (detected, or the file's columns)
             t0 = time.perf_counter()
             result = CaptureSession(rig, camera, priors[k], settings).run(
                 take, _progress_logger(f"{take_name} → {obj.name}: solving"))

@@ -80,6 +80,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s"),
     Option("frame_start", "solve", flag="--start", label="First Video Frame", minimum=-1, none_value=-1),
     Option("frame_end", "solve", flag="--end", label="Last Video Frame", minimum=-1, none_value=-1),
+    Option("gaze", "solve", label="Gaze (Iris Tracking)"),
     # --- landmarks
     Option("detector", "landmarks", label="Detector"),
     # --- advanced: tracker internals

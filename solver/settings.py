@@ -187,6 +187,10 @@ class CaptureSettings(TrackerSettings):
     frame_end : int or None, default None
         Last video frame to solve, inclusive, counted from 0 (not given, or −1 in Blender: the
         take's last).
+    gaze : bool, default True
+        Solve where the eyes look from the iris centres (MediaPipe's iris points, or the pupil
+        located in the image for dlib), write the eight eyeLook shapes and the Live Link eye angles
+        from it (:mod:`solver.tracking.gaze`); off: the eyeLook shapes come from the 68 eye points.
     """
 
     jaw_mode: str = "contour"
@@ -197,6 +201,7 @@ class CaptureSettings(TrackerSettings):
     actor_seconds: float = 5.0
     frame_start: int | None = None
     frame_end: int | None = None
+    gaze: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()

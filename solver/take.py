@@ -56,6 +56,13 @@ class TakeSource:
         The take's frame rate when known.
     label : str
         Names the take in messages.
+    eyes : dict of int to ndarray, optional
+        Frame index → iris centres (2, 3) (:mod:`solver.landmarks.eyes`); None when the take has
+        none. For a video it is filled as ``frames`` is iterated (a frame's entry exists once that
+        frame has been yielded), so the frame tuples stay ``(frame, time, points)``.
+    lens_frames : list of int, optional
+        Frames where the performer looks into the lens (the gaze's zero; None: the take's median,
+        :func:`solver.tracking.gaze.calibration_offset`).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -66,6 +73,8 @@ class TakeSource:
     #: The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
     #: range is checked against it (:meth:`restricted`).
     span: tuple[int, int] | None = None
+    eyes: dict[int, np.ndarray] | None = None
+    lens_frames: list[int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -78,7 +87,8 @@ class TakeSource:
         if len(track) and track.lost.all():
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
         span = (int(track.frames.min()), int(track.frames.max())) if len(track) else None
-        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span)
+        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span,
+                   track.eyes_by_frame())
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -100,16 +110,18 @@ class TakeSource:
         return cls(gen(), len(points), image_size, fps or estimate_fps(times), label, span)
 
     @classmethod
-    def from_video(cls, path, detector: str = "dlib", aam=None) -> "TakeSource":
-        """A take whose landmarks are detected frame by frame from a video or image folder."""
+    def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True) -> "TakeSource":
+        """A take whose landmarks are detected frame by frame from a video or image folder; with
+        ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib)."""
         from .landmarks.detectors import _load_aam, iter_video_landmarks  # imported only when a video is solved
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
         count = int(reader.frame_count)
-        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks), count,
+        found: dict[int, np.ndarray] | None = {} if eyes else None
+        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks, found), count,
                    (int(reader.width), int(reader.height)), float(reader.fps), str(path),
-                   (0, count - 1) if count > 0 else None)
+                   (0, count - 1) if count > 0 else None, found)
 
     def restricted(self, start: int | None = None, end: int | None = None) -> "TakeSource":
         """The take's frames ``start``–``end`` (video frame numbers, inclusive; None: open end).
@@ -148,21 +160,23 @@ class TakeSource:
                 yield row
         total = (hi - lo + 1) if hi is not None else 0
         return TakeSource(gen(), total, self.image_size, self.fps, self.label,
-                          (lo, hi) if hi is not None else None)
+                          (lo, hi) if hi is not None else None, self.eyes, self.lens_frames)
 
 
 class _VideoFrames:
     """A video's landmark frames, detected when iterated; frames before ``start`` are decoded
     but not detected, nothing after ``end`` is decoded (:meth:`TakeSource.restricted` sets them)."""
 
-    def __init__(self, path, detector, aam, iterate) -> None:
+    def __init__(self, path, detector, aam, iterate, eyes_out: dict | None = None) -> None:
         self.path, self.detector, self.aam, self._iterate = path, detector, aam, iterate
+        self.eyes_out = eyes_out
         self.start: int | None = None
         self.end: int | None = None
 
     def __iter__(self) -> Iterator[LandmarkFrame]:
         limit = None if self.end is None else self.end + 1
-        return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit)
+        return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit,
+                             eyes_out=self.eyes_out)
 
 
 def describe_range(start: int | None, end: int | None) -> str:
@@ -181,12 +195,12 @@ def open_video_checked(path):
 
 
 def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
-                 start: int | None = None, end: int | None = None):
-    """Detect landmarks on every frame (or frames ``start``–``end``, inclusive), as steps →
-    :class:`~solver.landmarks.io.LandmarkTrack`."""
-    from .landmarks.io import LandmarkTrack
+                 start: int | None = None, end: int | None = None, eyes: bool = True):
+    """Detect landmarks (and, with ``eyes``, iris centres) on every frame (or frames
+    ``start``–``end``, inclusive), as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
+    from .landmarks.io import LandmarkTrack, eyes_rows
 
-    take = TakeSource.from_video(video_path, detector, aam).restricted(start, end)
+    take = TakeSource.from_video(video_path, detector, aam, eyes=eyes).restricted(start, end)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -200,7 +214,9 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
                                f"{describe_range(start, end)}")
         raise InputFileError(f"{video_path}: no frames decoded")
     w, h = take.image_size
-    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path))
+    eye_rows = None if take.eyes is None else eyes_rows(frames, take.eyes)
+    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path),
+                         eyes=eye_rows)
 
 
 def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:

@@ -21,17 +21,22 @@ from .prior import prior_file
 
 
 def take_for_clip(movie, props, reader) -> TakeSource:
-    """The take of a clip: its 68 FaceCap tracks (the user's corrections) when present and wanted,
-    else landmarks detected from the video on the fly."""
+    """The take of a clip: its 68 FaceCap tracks (the user's corrections) and iris tracks when
+    present and wanted, else landmarks (and, with gaze, iris centres) detected from the video."""
     tracks = scene_io.read_landmark_tracks(movie, int(movie.frame_duration)) if props.use_clip_tracks else None
     size = (int(reader.width), int(reader.height))
     if tracks is None:
-        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None)
+        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None,
+                                     eyes=bool(getattr(props, "gaze", False)))
         take.fps = float(reader.fps)
         return take
     frames, pts = tracks
     times = scene_io.track_times(movie, frames, float(reader.fps))
-    return TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    take = TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    eyes = scene_io.read_iris_tracks(movie, len(frames))
+    if eyes is not None:        # iris centres stored by Detect Landmarks: the solve's gaze
+        take.eyes = {int(f): eyes[i] for i, f in enumerate(frames) if np.isfinite(eyes[i, :, 0]).any()}
+    return take
 
 
 def no_prior_warning(s, has_prior_file: bool) -> str:
@@ -69,8 +74,10 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
         cam_obj = None
         if head != "NONE":
             cam_obj = scene_io.setup_blender_camera(scene, camera, movie, set_scene=s.camera_sets_scene)
+        eyes = [(s.eye_right_object, s.eye_right_bone), (s.eye_left_object, s.eye_left_bone)]
         out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie,
-                          timing, tolerance, CONTROLS_NAME if controls else None)
+                          timing, tolerance, CONTROLS_NAME if controls else None,
+                          eye_targets=eyes if any(o is not None for o, _ in eyes) else None)
         report = write_quality_beside_blend(result, out["action"].name)
         err = result.mean_reprojection_px
         s.last_error_px = err if np.isfinite(err) else -1.0
