@@ -163,7 +163,7 @@ def test_session_writes_gaze_eyelooks_and_livelink_eye_columns(tmp_path):
     assert (w[17:20, col["eyeLookOut_L"]] > 0.4).all() and (w[17:20, col["eyeLookIn_R"]] > 0.4).all()
     assert (w[17:20, col["eyeLookIn_L"]] == 0).all()
     assert (w[25:28, col["eyeLookDown_L"]] > 0.2).all() and (w[25:28, col["eyeLookUp_R"]] == 0).all()
-    result.write_livelink_csv(tmp_path / "llf.csv")
+    result.write_livelink_csv(tmp_path / "llf.csv", fps=None)   # the take's own rows: compared one to one
     back = read_livelink_csv(tmp_path / "llf.csv")
     np.testing.assert_allclose(gaze_from_livelink(back.eye_ypr), np.nan_to_num(result.gaze), atol=1e-9)
     off = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed", gaze=False)).run(_take(gazes))
