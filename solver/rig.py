@@ -303,38 +303,82 @@ def _open_text(path: Path) -> str:
         raise InputFileError(f"{path}: cannot read OBJ ({exc})") from None
 
 
+#: Token counts of a ``v`` line: ``x y z``, ``x y z w`` (the OBJ spec's optional weight) and the
+#: common vertex-colour extension ``x y z r g b`` (``x y z r g b a``); any other count is refused.
+OBJ_VERTEX_TOKENS = (3, 4, 6, 7)
+
+
 def read_obj(path: str | os.PathLike, with_faces: bool = True):
-    """Vertices (V, 3) and, if asked, ``(face_indices, face_offsets)`` (0-based) of an OBJ file."""
+    """Vertices (V, 3) and, if asked, ``(face_indices, face_offsets)`` (0-based) of an OBJ file.
+
+    As the OBJ spec says: a ``v`` line is ``x y z`` with an optional weight ``w`` or the common
+    per-vertex colour ``r g b`` (on some vertices only, too); only ``x y z`` are kept. A negative
+    face index is relative to the vertices read *so far* (``-1`` is the last ``v`` line above the
+    face). Every problem is one :class:`InputFileError` naming the line: a malformed or non-finite
+    (``inf``, ``nan``) vertex, a face corner that is not a vertex number or refers to no vertex.
+    """
     path = Path(path)
     text = _open_text(path)
-    vert_lines, face_lines = [], []
-    for line in text.splitlines():
-        if line.startswith("v "):
+    vert_lines, vert_numbers, face_lines = [], [], []
+    for number, line in enumerate(text.splitlines(), 1):
+        head = line[:2]
+        if head in ("v ", "v\t"):
             vert_lines.append(line[2:])
-        elif with_faces and line.startswith("f "):
-            face_lines.append(line[2:])
+            vert_numbers.append(number)
+        elif with_faces and head in ("f ", "f\t"):
+            face_lines.append((number, len(vert_lines), line[2:]))
     if not vert_lines:
         raise InputFileError(f"{path}: OBJ file has no vertices")
-    try:
-        verts = np.array(" ".join(vert_lines).split(), dtype=np.float64)
-        verts = verts.reshape(len(vert_lines), -1)[:, :3]
-    except ValueError:
-        raise InputFileError(f"{path}: malformed vertex lines (each 'v' line needs 3 numbers)") from None
+    verts = _obj_vertices(path, vert_lines, vert_numbers)
     if not with_faces:
         return verts
     indices, offsets = [], [0]
-    for line in face_lines:
-        try:
-            corners = [int(tok.split("/")[0]) for tok in line.split()]
-        except ValueError:
-            raise InputFileError(f"{path}: malformed face line 'f {line.strip()[:40]}' (vertex numbers "
-                                 "expected)") from None
-        indices.extend(c - 1 if c > 0 else len(vert_lines) + c for c in corners)
+    for number, n_before, line in face_lines:
+        for tok in line.split():
+            try:
+                c = int(tok.split("/")[0])
+            except ValueError:
+                raise InputFileError(f"{path}: line {number}: malformed face 'f {line.strip()[:40]}' "
+                                     "(vertex numbers expected)") from None
+            i = c - 1 if c > 0 else n_before + c  # negative: relative to the vertices read so far
+            if c == 0 or not 0 <= i < len(vert_lines):
+                raise InputFileError(f"{path}: line {number}: face corner {c} refers to a vertex that "
+                                     f"does not exist ({n_before} vertices above it, {len(vert_lines)} "
+                                     "in the file)")
+            indices.append(i)
         offsets.append(len(indices))
-    if indices and not all(0 <= i < len(vert_lines) for i in indices):
-        raise InputFileError(f"{path}: a face refers to a vertex that does not exist (the file has "
-                             f"{len(vert_lines)} vertices)")
     return verts, (np.array(indices, np.int32), np.array(offsets, np.int32))
+
+
+def _obj_vertices(path: Path, vert_lines: list[str], vert_numbers: list[int]) -> np.ndarray:
+    """(V, 3) float64 of the ``v`` lines' first three numbers; the others checked to be numbers."""
+    rows = [ln.split() for ln in vert_lines]
+    for row, number in zip(rows, vert_numbers):
+        if len(row) not in OBJ_VERTEX_TOKENS:
+            raise InputFileError(f"{path}: line {number}: a 'v' line needs x y z (optionally w, or a "
+                                 f"colour r g b), found {len(row)} values")
+    try:
+        verts = np.array([row[:3] for row in rows], dtype=np.float64)
+        extra = [row[3:] for row in rows if len(row) > 3]
+        if extra:
+            np.array([v for e in extra for v in e], dtype=np.float64)
+    except ValueError:
+        number = next(n for row, n in zip(rows, vert_numbers) if not _all_numbers(row))
+        raise InputFileError(f"{path}: line {number}: a 'v' line holds something that is not a "
+                             "number") from None
+    bad = np.flatnonzero(~np.isfinite(verts).all(axis=1))
+    if bad.size:
+        raise InputFileError(f"{path}: line {vert_numbers[bad[0]]}: a vertex coordinate is not finite "
+                             f"({' '.join(rows[bad[0]][:3])}); export the mesh again")
+    return verts
+
+
+def _all_numbers(tokens: list[str]) -> bool:
+    try:
+        [float(t) for t in tokens]
+    except ValueError:
+        return False
+    return True
 
 
 def _strip_obj_suffix(name: str) -> str:
@@ -391,12 +435,21 @@ def _cache_dir() -> Path:
 
 
 def _folder_fingerprint(folder: Path) -> str:
+    """A key of the OBJ set's *content*: each file's role, name and a hash of its bytes.
+
+    Not path + size + mtime: archive extraction and copies keep sizes and times, so two
+    equal-size files swapped would give the old shapes. Hashing is ~1 GB/s (ICT's 54 OBJs, 0.1 s),
+    far below parsing them."""
     neutral, exprs = find_obj_set(folder)
-    h = hashlib.sha1()
-    for p in [neutral, *exprs]:
-        st = p.stat()
-        h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
-    return h.hexdigest()[:16]
+    h = hashlib.sha256(b"facecap-obj-set-2\n")
+    for role, p in [("neutral", neutral), *(("expression", p) for p in exprs)]:
+        h.update(f"{role}|{p.name}|".encode())
+        try:
+            with open(p, "rb") as fh:
+                h.update(hashlib.file_digest(fh, "sha256").digest())
+        except OSError as exc:
+            raise InputFileError(f"{p}: cannot read OBJ ({exc.strerror or exc})") from None
+    return h.hexdigest()[:24]
 
 
 def load_rig(path: str | os.PathLike, landmark_vertices: str | os.PathLike | np.ndarray | None = None,

@@ -8,7 +8,9 @@ Formats (detected from the file's content, not only its extension):
 * **OpenFace 2.0 CSV** (``FeatureExtraction`` output) — columns ``frame, face_id, timestamp, confidence,
   success, …, x_0…x_67, y_0…y_67, …`` (names may have leading spaces). OpenFace numbers frames from 1;
   they are converted to 0-based. Rows with ``success`` = 0 become lost frames. With several faces the
-  lowest ``face_id`` is kept.
+  lowest ``face_id`` is kept. With a ``timestamp`` column every row needs a finite one (a NaN or
+  empty cell is refused with its line: the take is never re-timed); without it, 30 fps is assumed.
+  A duplicated column is refused.
 * **iBUG .pts** — ``version: 1`` / ``n_points: 68`` / ``{`` / 68 lines ``x y`` / ``}``, 1-based pixel
   coordinates (converted to 0-based). One frame.
 * **JSON** — ``{"format": "facecap-landmarks", "version": 1, "width": W, "height": H,
@@ -242,6 +244,10 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
 
 
 def _parse_openface(header, body, path: Path) -> LandmarkTrack:
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:  # which of the two columns is the right one cannot be told: refuse, never pick one
+        raise InputFileError(f"{path}: OpenFace CSV has the column {dup[0]!r} more than once"
+                             f"{f' (and {len(dup) - 1} more)' if len(dup) > 1 else ''}; keep one of each")
     idx = {h: i for i, h in enumerate(header)}
     missing = [f"{a}_{i}" for a in ("x", "y") for i in range(N_POINTS) if f"{a}_{i}" not in idx]
     if missing:
@@ -261,6 +267,11 @@ def _parse_openface(header, body, path: Path) -> LandmarkTrack:
         frame = len(rows) if fi is None else _index(row[fi], path, lineno, "frame") - 1
         face = 0 if ci is None else _index(row[ci], path, lineno, "face_id")
         time = math.nan if ti is None else _num(row[ti], path, lineno, "timestamp")
+        if ti is not None and not math.isfinite(time):
+            # Refused rather than re-timed: the file's own clock is the take's timing, and
+            # filling one row from the frame number would assume a rate the file never states.
+            raise InputFileError(f"{path}, line {lineno}: timestamp {row[ti].strip()!r} is not a time in "
+                                 "seconds; every row of an OpenFace CSV with a timestamp column needs one")
         ok = True if si is None else _num(row[si], path, lineno, "success") > 0.5
         if ok:
             p = np.empty((N_POINTS, 2))
@@ -282,7 +293,7 @@ def _parse_openface(header, body, path: Path) -> LandmarkTrack:
             kept.append(r)
     frames = np.array([r[0] for r in kept])
     times = np.array([r[2] for r in kept], dtype=np.float64)
-    if np.isnan(times).any():  # no timestamp column: assume 30 fps so the track stays usable
+    if ti is None:  # no timestamp column at all: assume 30 fps so the track stays usable
         times = frames / 30.0
     return LandmarkTrack(frames, times, np.stack([r[3] for r in kept]))
 

@@ -150,8 +150,8 @@ def read_livelink_csv(path: str | os.PathLike) -> Take:
     """Read a Live Link Face CSV take (or a facecap weights CSV) into a :class:`Take`.
 
     Raises :class:`InputFileError` naming the file and line for a missing file, a missing
-    ``Timecode`` column, rows with the wrong number of cells, bad timecodes or non-numeric values.
-    Empty cells are read as NaN.
+    ``Timecode`` column, a column named twice (ignoring case), rows with the wrong number of cells,
+    bad timecodes or non-numeric values. Empty cells are read as NaN.
     """
     path = Path(path)
     text = read_input_text(path, "Live Link Face CSV")
@@ -165,6 +165,12 @@ def read_livelink_csv(path: str | os.PathLike) -> Take:
     if "timecode" not in lower:
         raise InputFileError(f"{path}:1: no 'Timecode' column; this is not a Live Link Face CSV "
                              f"(header starts {', '.join(header[:4])})")
+    dup = sorted({h for h in lower if h and lower.count(h) > 1})
+    if dup:  # which copy holds the channel cannot be told: refuse rather than read one
+        name = header[lower.index(dup[0])]
+        raise InputFileError(f"{path}:1: the column {name!r} appears {lower.count(dup[0])} times (names "
+                             f"compared ignoring case){f', and {len(dup) - 1} more' if len(dup) > 1 else ''};"
+                             " keep one of each")
     col = {h: i for i, h in enumerate(lower)}
     shape_cols = [i for i, h in enumerate(lower) if h and h not in _NON_SHAPE]
     if not shape_cols:
