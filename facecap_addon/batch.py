@@ -57,7 +57,8 @@ from solver.errors import FacecapError, one_line, print_warnings_as_lines  # noq
 from solver.fileio import (Terminated, check_output_path, exit_code, interrupts_as_exceptions,  # noqa: E402
                            release_after_interrupt)
 from solver.landmarks.io import read_landmarks  # noqa: E402
-from solver.options import add_arguments, settings_from_args  # noqa: E402
+from solver.cli import OneLineParser  # noqa: E402
+from solver.options import add_arguments, number, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
 from solver.progress import run_steps  # noqa: E402
 from solver.session import CaptureSession  # noqa: E402
@@ -72,8 +73,14 @@ class BatchError(FacecapError):
     """Bad batch input: printed as one line, exit code 2."""
 
 
+class BatchParser(OneLineParser):
+    """Flag errors as one ``facecap batch: error: …`` line, like every other batch error."""
+
+    error_prefix = "facecap batch: error: "
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = BatchParser(
         prog="facecap batch", description="Solve videos onto face rigs and bake shape-key Actions.")
     ap.add_argument("--blend", help="open this .blend first (not needed under 'blender -b file.blend')")
     ap.add_argument("--video", nargs="+", required=True, help="one or more takes (video or image folder)")
@@ -82,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--import-rig", metavar="DIR", help="build the rig object from an OBJ-set folder")
     ap.add_argument("--landmark-vertices", metavar="JSON",
                     help="68 landmark vertex indices for --import-rig (or to override the object's)")
-    ap.add_argument("--rig-scale", type=float, default=0.01,
+    ap.add_argument("--rig-scale", type=number("--rig-scale"), default=0.01,
                     help="object scale for --import-rig (0.01: centimetre OBJs; default)")
     ap.add_argument("--prior", nargs="+", default=[], metavar="NPZ",
                     help="trained prior: one for all rigs or one per rig")
@@ -150,6 +157,13 @@ def _check_args(args) -> None:
                          f"got {len(args.landmarks)}")
     if args.take_name and len(args.take_name) != len(args.video):
         raise BatchError("--take-name needs one name per video")
+    names = _take_names(args)
+    if any(not n.strip() for n in names):
+        raise BatchError("--take-name: a take name is empty; give every take a name")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise BatchError(f"two takes are named {dup[0]!r} (their Actions and reports would collide); "
+                         "give each a name with --take-name")
     if args.apply_mapping and not args.apply_to:
         raise BatchError("--apply-mapping needs --apply-to OBJ (the meshes to retarget onto)")
     if args.apply_mapping and len(args.apply_mapping) not in (1, len(args.apply_to)):
@@ -159,9 +173,7 @@ def _check_args(args) -> None:
         raise BatchError(f"{args.export_llf}: --export-llf needs a folder, this is a file")
     if args.blend:
         check_blend_file(args.blend)
-    inputs = [args.blend, bpy.data.filepath, *args.video, *args.landmarks, *args.prior, args.camera, args.aam,
-              args.import_rig, args.landmark_vertices]
-    check_output_path(args.out, inputs, "--out", (".blend",))
+    check_output_path(args.out, _inputs(args), "--out", (".blend",))
 
 
 #: First bytes of a .blend: plain, gzip- or zstd-compressed.
@@ -179,6 +191,62 @@ def check_blend_file(path) -> None:
     if not head.startswith(BLEND_MAGIC):
         raise BatchError(f"{path}: not a .blend file (it does not start with Blender's header); "
                          "give a file saved by Blender")
+
+
+def _take_names(args) -> list[str]:
+    """Each video's take name: ``--take-name`` or the video file's stem."""
+    return list(args.take_name) if args.take_name else [Path(v).stem for v in args.video]
+
+
+def _inputs(args) -> list:
+    """Every file the run reads (no output may be one of them, by any spelling or link)."""
+    return [args.blend, bpy.data.filepath, *args.video, *args.landmarks, *args.prior, args.camera, args.aam,
+            args.import_rig, args.landmark_vertices, *args.apply_mapping]
+
+
+def plan_outputs(args, rig_names: list[str]) -> tuple:
+    """Every file the run will write, checked before the first take: the .blend, each (take, rig)
+    quality report beside it (``<Action>.quality.csv``/``.png``, unless ``--no-quality``) and each
+    ``--export-llf`` CSV. Returns ``(plan, {(take, rig): {"quality": path, "llf": path}})``;
+    a take name that would write outside the output folders (``../x``) is refused here."""
+    from solver.evaluation.quality import quality_path
+    from solver.fileio import OutputPlan
+
+    plan = OutputPlan(_inputs(args))
+    plan.add(args.out, "--out", (".blend",))
+    folder = Path(os.path.abspath(args.out)).parent
+    paths = {}
+    for i, take_name in enumerate(_take_names(args)):
+        for k, rig_name in enumerate(rig_names):
+            name = take_name if len(rig_names) == 1 else f"{take_name}_{rig_name}"
+            entry = {}
+            if not args.no_quality:
+                report = quality_path(folder / f"{name}.csv")
+                what = f"take {take_name!r}: its quality report"
+                entry["quality"] = plan.add(report, what, within=folder)
+                plan.add(report.with_suffix(".png"), what, within=folder)
+            if args.export_llf:
+                solved = f"{rig_name} {take_name} Actor" if args.fit_actor else rig_name
+                entry["llf"] = plan.add(Path(args.export_llf) / f"{take_name}_{solved}.csv",
+                                        f"take {take_name!r}: --export-llf", (".csv",), within=args.export_llf)
+            paths[(i, k)] = entry
+    return plan, paths
+
+
+def check_takes(args) -> dict:
+    """Every take's inputs, checked before the first take runs: the video opens and, with
+    ``--landmarks``, its landmark file reads and fits the video (size, length, rate). Returns the
+    landmark tracks read, by take."""
+    tracks = {}
+    for i, video in enumerate(args.video):
+        reader = open_video_checked(video)
+        if args.landmarks:
+            track = read_landmarks(args.landmarks[i])
+            check_track_for_video(track, reader.width, reader.height, reader.frame_count,
+                                  reader.fps if reader.is_video else None, not reader.is_video,
+                                  args.landmarks[i], video)
+            tracks[i] = track
+    return tracks
 
 
 def _rig_objects(args) -> list:
@@ -225,18 +293,18 @@ def _apply_targets(args, solved) -> list:
     return objs
 
 
-def _retarget_and_export(args, scene, take_name: str, baked: list, targets: list) -> None:
+def _retarget_and_export(args, scene, take_name: str, baked: list, targets: list, plan=None, paths=None) -> None:
     """Retarget the take solved on the first rig onto ``targets``; write the ``--export-llf`` CSVs."""
     if targets:
-        obj, action = baked[0]
+        _k, obj, action = baked[0]
         take = livelink_io.take_from_action(action, obj, scene)
         take.label = take_name
         for o in retarget_io.retarget_onto(take, targets, replace=args.replace):
             log(f"{take_name} retargeted: {o.summary()}")
     if args.export_llf:
-        for obj, action in baked:
-            path = Path(args.export_llf) / f"{take_name}_{obj.name}.csv"
-            take, _ = livelink_io.export_livelink_csv(action, path, obj, scene)
+        for k, obj, action in baked:
+            path = paths[k]["llf"]           # planned before the first take (the run's output plan)
+            take, _ = livelink_io.export_livelink_csv(action, plan.staged(path), obj, scene)
             log(f"{take_name} → {obj.name}: wrote {take.n_frames} rows to {path}")
 
 
@@ -252,13 +320,11 @@ def _progress_logger(label: str):
     return progress
 
 
-def _landmarks_for(args, i: int, video: str, settings):
-    """The landmark track of video ``i``: from its file or detected."""
+def _landmarks_for(args, i: int, video: str, settings, tracks: dict):
+    """The landmark track of video ``i``: from its file (read and checked by :func:`check_takes`)
+    or detected."""
     if args.landmarks:
-        track = read_landmarks(args.landmarks[i])
-        reader = open_video_checked(video)
-        check_track_for_video(track, reader.width, reader.height, reader.frame_count,
-                              reader.fps if reader.is_video else None, not reader.is_video, args.landmarks[i], video)
+        track = tracks[i]
         log(f"{Path(video).name}: {len(track)} landmark frames from {args.landmarks[i]}")
         return track
     track = run_steps(detect_steps(video, settings.detector, args.aam),
@@ -316,14 +382,28 @@ def run(args) -> int:
     priors = [build_prior(rig, args.prior[min(k, len(args.prior) - 1)] if args.prior else None, settings)
               for k, (_o, rig, _k) in enumerate(rigs)]
     targets = _apply_targets(args, objs)
+    tracks = check_takes(args)
+    plan, paths = plan_outputs(args, [o.name for o in objs])
+    with plan:   # the .blend saved last; the reports and exports renamed into place after it, or none
+        _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene, plan, paths)
+        try:
+            scene_io.save_blend_atomic(args.out)
+        except OSError as exc:
+            raise BatchError(str(exc)) from None
+    log(f"wrote {args.out}" + (f" and {len(plan.written)} reports/exports" if plan.written else ""))
+    return 0
+
+
+def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene, plan, paths) -> None:
+    """Solve every take on every rig, bake it, stage its report and exports in ``plan``."""
     for i, video in enumerate(args.video):
         reader = open_video_checked(video)
-        take_name = args.take_name[i] if args.take_name else Path(video).stem
+        take_name = _take_names(args)[i]
         log(f"take {i + 1}/{len(args.video)} {take_name}: {reader.width}x{reader.height}, "
             f"{reader.fps:.3f} fps, ~{reader.frame_count} frames")
         size = (int(reader.width), int(reader.height))
         camera = resolve_camera(args.camera, size)
-        track = _landmarks_for(args, i, video, settings)
+        track = _landmarks_for(args, i, video, settings, tracks)
         clip = None
         if not args.no_clips:
             clip = scene_io.load_clip(os.path.abspath(video), scene)
@@ -354,8 +434,9 @@ def run(args) -> int:
                 cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
             out = bake_result(scene, obj, keys, result, name, args.replace, "LINEAR",
                               args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None)
-            if not args.no_quality:
-                result.write_quality(Path(args.out).resolve().parent / f"{out['action'].name}.csv")
+            if not args.no_quality:   # named after the take (planned up front), not the Action's final name
+                staged = plan.staged(paths[(i, k)]["quality"])          # …/NAME.quality.csv
+                result.write_quality(staged.with_name(staged.name[: -len(".quality.csv")] + ".csv"))
             flagged = result.flagged_frames()
             if len(flagged):
                 log(f"{take_name} → {obj.name}: {len(flagged)} frames flagged by the quality check "
@@ -365,14 +446,8 @@ def run(args) -> int:
                 f"'{out['action'].name}' (scene frames {f[0]:.2f}-{f[-1]:.2f}, "
                 f"{result.n_lost} lost, mean reprojection {result.mean_reprojection_px:.2f} px, "
                 f"{time.perf_counter() - t0:.1f} s)")
-            baked.append((obj, out["action"]))
-        _retarget_and_export(args, scene, take_name, baked, targets)
-    try:
-        scene_io.save_blend_atomic(args.out)
-    except OSError as exc:
-        raise BatchError(str(exc)) from None
-    log(f"wrote {args.out}")
-    return 0
+            baked.append(((i, k), obj, out["action"]))
+        _retarget_and_export(args, scene, take_name, baked, targets, plan, paths)
 
 
 def main(argv=None) -> int:

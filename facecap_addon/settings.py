@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.options import OPTIONS, field_type
+from solver.options import OPTIONS, check_settings, field_type
 from solver.settings import CaptureSettings
 
 
@@ -29,4 +29,4 @@ def capture_settings(props, fps: float | None = None) -> CaptureSettings:
         values[opt.field] = value
     if fps:
         values["fps"] = float(fps)
-    return CaptureSettings(**values)
+    return check_settings(CaptureSettings(**values))   # the same ranges as the command line

@@ -29,8 +29,18 @@ COMMAND_MODULES = [
 ]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one ``error: …`` line (exit 2) naming the command's
+    ``--help``, as every other facecap error, instead of a usage block followed by the line."""
+
+    error_prefix = "error: "
+
+    def error(self, message: str):
+        self.exit(2, f"{self.error_prefix}{message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m solver",
         description="facecap solver: markerless monocular face capture onto blendshape rigs.",
         epilog="Run 'python -m solver COMMAND --help' for a command's options.")
@@ -51,7 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     ``warning: …`` line each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
     intact) with exit 130 / 143."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:   # --help (0) or a bad flag (2, its one error line printed)
+        return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 1

@@ -12,8 +12,11 @@ output written atomically, every output path checked before the work starts.
   The result has the permissions of a normally created file (``0o666 & ~umask``, as the .blend
   files Blender saves), not ``mkstemp``'s 0600. A failing write (full disk, read-only folder) is
   an :class:`OutputFileError` naming the file.
-* :func:`check_output_path` — before any work: the output is not a folder or a device, not one of
-  the inputs, and its folder exists (or can be made) and accepts a file.
+* :func:`check_output_path` — before any work: the output is not a folder or a device (nor a name
+  ending in ``/``), not one of the inputs, and its folder exists (or can be made) and accepts a file.
+* :class:`OutputPlan` — every output of one run (main file and sidecars) checked up front with
+  those rules against the inputs and each other, written to a staging folder and renamed into
+  place together at the end: all or nothing.
 * :func:`interrupts_as_exceptions` — SIGTERM raises :class:`Terminated` (a ``KeyboardInterrupt``)
   so a killed job cleans up exactly like Ctrl-C; the CLI and the batch exit 130 / 143.
 
@@ -248,8 +251,14 @@ def check_output_path(path, inputs: Iterable = (), what: str = "--out",
     folder that cannot be made or does not accept a new file (a probe file is written, flushed to
     disk and removed, so read-only and full file systems are found now, not after the solve).
     """
+    text = os.fspath(path)
     path = Path(path)
-    label = f"{what} {path}"
+    label = f"{what} {text}"
+    if text.endswith(("/", os.sep)) or (os.altsep and text.endswith(os.altsep)):
+        raise OutputFileError(f"{label}: ends in a path separator, so it names a folder; give a file "
+                              f"name (e.g. {text}{'out' + (next(iter(suffixes)) if suffixes else '.csv')})")
+    if text in ("", ".", ".."):
+        raise OutputFileError(f"{label}: give a file name")
     allowed = [s.lower() for s in suffixes] if suffixes else None
     if allowed and path.suffix.lower() not in allowed:
         raise OutputFileError(f"{label}: use a name ending in {' or '.join(allowed)}")
@@ -291,6 +300,132 @@ def _probe_folder(folder: Path, label: str) -> None:
     finally:
         os.close(fd)
         Path(name).unlink(missing_ok=True)
+
+
+class OutputPlan:
+    """Every file one run writes, checked before the work starts and written all or nothing.
+
+    :meth:`add` checks a path with the rules of :func:`check_output_path` against the run's
+    inputs *and every output added before it* (so a sidecar can neither replace an input, e.g.
+    ``solve --landmarks w.quality.csv --out w.csv``, nor another output), and, with ``within``,
+    that it stays inside that folder (a take name ``../x`` cannot write outside it).
+
+    Inside ``with plan:`` writers write to :meth:`staged` paths: the same file names in a hidden
+    staging folder beside each target (same file system, so suffix- and name-based writers and
+    sidecars derived from a name all work). When the block ends without an exception every staged
+    file is renamed over its target; on any exception (Ctrl-C and SIGTERM included) the staging
+    folders, and any folder the plan made, are removed and every old output is left as it was.
+    Ctrl-C and SIGTERM are held back during the renames, so a run ends with either all its new
+    outputs or none. Planned outputs a run did not produce (no quality plot, nothing baked) are
+    simply not written.
+
+    >>> import tempfile, os
+    >>> d = tempfile.mkdtemp(); plan = OutputPlan(inputs=[])
+    >>> a = plan.add(os.path.join(d, "a.txt")); b = plan.add(os.path.join(d, "b.txt"), "--report")
+    >>> with plan:
+    ...     atomic_write_text(plan.staged(a), "A"); atomic_write_text(plan.staged(b), "B")
+    >>> sorted(os.listdir(d))
+    ['a.txt', 'b.txt']
+    """
+
+    def __init__(self, inputs: Iterable = ()) -> None:
+        self.inputs = [os.fspath(p) for p in inputs if p not in (None, "")]
+        self.outputs: list[Path] = []
+        self._what: dict[Path, str] = {}
+        self._stages: dict[Path, Path] = {}     # target folder → its staging folder
+        self._made: list[Path] = []             # folders the plan created (removed if left empty)
+        self.written: list[Path] = []
+
+    def add(self, path, what: str = "--out", suffixes: Iterable[str] | None = None,
+            within=None) -> Path:
+        """Check ``path`` (see the class) and plan it; returns it as an absolute :class:`Path`."""
+        if within is not None:
+            root = Path(os.path.realpath(within))
+            full = Path(os.path.realpath(path))
+            if full != root and root not in full.parents:
+                raise OutputFileError(f"{what} {path}: lies outside the output folder {within}; use a "
+                                      "plain name (no '..' or absolute path)")
+        checked = check_output_path(path, [*self.inputs, *self.outputs], what, suffixes)
+        target = Path(os.path.abspath(checked))
+        self.outputs.append(target)
+        self._what[target] = what
+        return target
+
+    def staged(self, path) -> Path:
+        """Where to write the planned output ``path`` inside the ``with`` block."""
+        target = Path(os.path.abspath(path))
+        if target not in self._what:
+            raise KeyError(f"{path} is not a planned output")
+        folder = target.parent
+        if folder not in self._stages:
+            self._make_folder(folder)
+            try:
+                self._stages[folder] = Path(tempfile.mkdtemp(prefix=".facecap-stage.", dir=folder))
+            except OSError as exc:
+                raise _cannot_write(target, exc) from None
+        return self._stages[folder] / target.name
+
+    def _make_folder(self, folder: Path) -> None:
+        missing = []
+        probe = folder
+        while not probe.exists():
+            missing.append(probe)
+            probe = probe.parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _cannot_write(folder, exc) from None
+        self._made.extend(reversed(missing))
+
+    def __enter__(self) -> "OutputPlan":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                self.commit()
+        finally:
+            self.discard()
+
+    def commit(self) -> list[Path]:
+        """Rename every staged file over its target (signals held back meanwhile); returns them."""
+        ready = [t for t in self.outputs if t.parent in self._stages and (self._stages[t.parent] / t.name).exists()]
+        with _signals_held():
+            for target in ready:
+                try:
+                    os.replace(self._stages[target.parent] / target.name, target)
+                except OSError as exc:
+                    kept = f"; already written: {', '.join(map(str, self.written))}" if self.written else ""
+                    raise OutputFileError(f"{target}: cannot write ({exc.strerror or exc}){kept}") from None
+                self.written.append(target)
+        return list(self.written)
+
+    def discard(self) -> None:
+        """Remove the staging folders and the folders the plan made that are still empty."""
+        import shutil
+
+        for stage in self._stages.values():
+            shutil.rmtree(stage, ignore_errors=True)
+        self._stages.clear()
+        for folder in reversed(self._made):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        self._made.clear()
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM are delivered only after the block (a few renames) has ended."""
+    blockable = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
+    if blockable:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        if blockable:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 # ================================================================ signals

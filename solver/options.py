@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import re
 from dataclasses import dataclass
 
@@ -41,10 +42,11 @@ class Option:
     """How one settings field is exposed.
 
     ``group`` — where the Blender panel draws it; ``flag`` — the command-line flag (default
-    ``--field-name``); ``label`` — Blender's short name; ``minimum``/``soft_maximum`` — limits of
-    the Blender property (argparse checks values through the settings' own validation); ``unit`` —
-    shown after the label; ``none_value`` — for fields that may be None: the property value that
-    stands for None in Blender (which has no "unset" numbers).
+    ``--field-name``); ``label`` — Blender's short name; ``minimum``/``maximum`` — the allowed
+    range (checked by every front end through :meth:`range`: argparse, the batch, the Blender
+    settings reader; ``above``: the minimum itself is excluded), ``soft_maximum`` — the Blender
+    slider's end; ``unit`` — shown after the label; ``none_value`` — for fields that may be None:
+    the property value that stands for None in Blender (which has no "unset" numbers).
     """
 
     field: str
@@ -55,6 +57,14 @@ class Option:
     soft_maximum: float | None = None
     unit: str = ""
     none_value: float | None = None
+    maximum: float | None = None
+    above: bool = False
+
+    @property
+    def range(self) -> "Range":
+        """The values this (numeric) option accepts."""
+        kind = field_type(self.field)
+        return Range(kind, self.minimum, self.maximum, self.above)
 
     @property
     def cli_flag(self) -> str:
@@ -71,20 +81,21 @@ OPTIONS: tuple[Option, ...] = (
     # --- solve: the knobs an animator changes
     Option("prior_method", "solve", label="Prior Term"),
     Option("prior_lambda", "solve", flag="--lambda", label="Prior λ", minimum=0.0, soft_maximum=1000.0,
-           none_value=0.0),
+           none_value=0.0, above=True),
     Option("prior_scale", "solve", label="Prior Weight", minimum=0.0, soft_maximum=10.0),
     Option("jaw_mode", "solve", label="Jaw Line"),
     Option("smooth_landmarks", "solve", label="Smooth Landmarks (Kalman)"),
     Option("smooth_pose", "solve", label="Smooth Head Pose (Kalman)"),
     Option("actor_calibration", "solve", label="Actor Calibration"),
-    Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s"),
+    Option("actor_seconds", "solve", label="Calibrate On", minimum=1.0, soft_maximum=30.0, unit="s",
+           maximum=3600.0),
     # --- landmarks
     Option("detector", "landmarks", label="Detector"),
     # --- advanced: tracker internals
     Option("landmark_process_noise", minimum=0.0, unit="px²/s⁵"),
     Option("landmark_measurement_noise", minimum=1e-6, soft_maximum=20.0, unit="px"),
     Option("adaptive_landmark_noise"),
-    Option("noise_adapt_rate", minimum=0.0, soft_maximum=1.0),
+    Option("noise_adapt_rate", minimum=0.0, soft_maximum=1.0, maximum=1.0),
     Option("noise_min_px", minimum=0.0, unit="px"),
     Option("noise_max_px", minimum=0.0, unit="px"),
     Option("translation_process_noise", minimum=0.0),
@@ -94,18 +105,18 @@ OPTIONS: tuple[Option, ...] = (
     Option("pnp_ransac", label="RANSAC PnP Every Frame"),
     Option("warm_pnp", label="Warm PnP"),
     Option("ransac_threshold_px", minimum=0.1, unit="px"),
-    Option("ransac_iterations", minimum=1),
+    Option("ransac_iterations", minimum=1, maximum=100_000),
     Option("reject_outliers"),
-    Option("min_inlier_fraction", minimum=0.0, soft_maximum=1.0),
+    Option("min_inlier_fraction", minimum=0.0, soft_maximum=1.0, maximum=1.0),
     Option("joint_refine", label="Joint Pose + Weight Refinement"),
     Option("refit_after_smoothing"),
-    Option("fit_iterations", minimum=1, soft_maximum=50),
+    Option("fit_iterations", minimum=1, soft_maximum=50, maximum=1000),
     Option("fit_tol", minimum=0.0),
     Option("damping", minimum=0.0),
-    Option("first_frame_passes", minimum=1, soft_maximum=10),
+    Option("first_frame_passes", minimum=1, soft_maximum=10, maximum=100),
     Option("jaw_weight", minimum=0.0, soft_maximum=5.0),
-    Option("contour_passes", minimum=1, soft_maximum=5),
-    Option("max_lost_frames", minimum=0),
+    Option("contour_passes", minimum=1, soft_maximum=5, maximum=20),
+    Option("max_lost_frames", minimum=0, maximum=10**9),
     Option("recover_threshold_px", minimum=0.0, unit="px"),
 )
 
@@ -139,6 +150,121 @@ def field_type(field: str) -> type:
 def default(field: str):
     """The settings' default value of a field."""
     return getattr(CaptureSettings(), field)
+
+
+# ------------------------------------------------------------------------ ranges
+@dataclass(frozen=True)
+class Range:
+    """The values a numeric option accepts: finite numbers of ``kind`` (``int`` or ``float``)
+    from ``minimum`` (excluded when ``above``) to ``maximum``; None = unbounded on that side.
+
+    >>> Range(float, 0.0, above=True).check(0.0, "--rig-scale")
+    Traceback (most recent call last):
+    ...
+    solver.errors.FacecapError: --rig-scale must be a number > 0, got 0.0
+    >>> Range(int, 1, 8).parse("3", "--supersample")
+    3
+    """
+
+    kind: type = float
+    minimum: float | None = None
+    maximum: float | None = None
+    above: bool = False
+
+    def describe(self) -> str:
+        """``"a number > 0"``, ``"a whole number from 1 to 8"``, …"""
+        noun = "a whole number" if self.kind is int else "a number"
+        fmt = (lambda v: f"{int(v)}") if self.kind is int else (lambda v: f"{v:g}")
+        lo, hi = self.minimum, self.maximum
+        if lo is not None and hi is not None and not self.above:
+            return f"{noun} from {fmt(lo)} to {fmt(hi)}"
+        parts = []
+        if lo is not None:
+            parts.append(f"{'>' if self.above else '≥'} {fmt(lo)}")
+        if hi is not None:
+            parts.append(f"≤ {fmt(hi)}")
+        return f"{noun} {' and '.join(parts)}" if parts else f"a finite {noun[2:]}"
+
+    def contains(self, value) -> bool:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return False
+        if not math.isfinite(value) or (self.kind is int and value != int(value)):
+            return False
+        if self.minimum is not None and (value <= self.minimum if self.above else value < self.minimum):
+            return False
+        return self.maximum is None or value <= self.maximum
+
+    def check(self, value, what: str):
+        """``value`` if it is in range, else a :class:`FacecapError` naming ``what`` and the range."""
+        if not self.contains(value):
+            raise FacecapError(f"{what} must be {self.describe()}, got {value}")
+        return value
+
+    def parse(self, text: str, what: str):
+        """The number written as ``text``, checked (a :class:`FacecapError` otherwise)."""
+        try:
+            value = self.kind(text.strip()) if self.kind is int else float(text)
+        except (ValueError, AttributeError):
+            raise FacecapError(f"{what} must be {self.describe()}, got {text!r}") from None
+        return self.check(value, what)
+
+    def argparse_type(self, what: str):
+        """An argparse ``type=`` that parses and checks (a bad value is argparse's one error line)."""
+        def parse(text: str):
+            try:
+                return self.parse(text, what)
+            except FacecapError as exc:
+                raise argparse.ArgumentTypeError(str(exc)) from None
+        parse.__name__ = self.kind.__name__   # argparse names the type in its messages
+        return parse
+
+
+#: The ranges of every numeric command-line flag that is not a capture option (those are in
+#: :data:`OPTIONS`), declared once: the commands (``solver/commands/*``) and the batch
+#: (``facecap_addon/batch.py``) take their ``type=`` from here through :func:`number`.
+FLAG_RANGES: dict[str, Range] = {
+    "--rig-scale": Range(float, 0.0, 1e4, above=True),        # object scale of an imported OBJ set
+    "--vmax": Range(float, 0.0, 1e4, above=True),             # heat-map colour scale, cm
+    "--supersample": Range(int, 1, 8),                        # the image grows with its square
+    "--time-offset": Range(float, -1e6, 1e6),                 # seconds
+    "--top": Range(int, 0, 10**6),
+    "--gt-frame": Range(int, 0, 10**9),
+    "--heatmap-frames": Range(int, 0, 10**9),
+    "--pattern": Range(int, 2, 100),                          # inner corners per side of a checkerboard
+    "--square": Range(float, 0.0, 1e6, above=True),
+    "--max-views": Range(int, 3, 1000),
+    "--fps": Range(float, 0.0, 1000.0, above=True),
+    "--max-frames": Range(int, 1, 10**9),
+    "--overlay-frames": Range(int, 1, 64),
+    "--n-frames": Range(int, 1, 200),                         # the AAM's most training frames
+    "--ref-iod": Range(float, 16.0, 256.0),                   # × the AAM's scales 0.5–1: 8–256 px
+    "--beta": Range(float, 0.0, 1e6),
+    "--eps": Range(float, 0.0, 1e6, above=True),
+    "--bandwidth-scale": Range(float, 0.0, 1e3, above=True),
+    "--min-std": Range(float, 0.0, 1e3, above=True),
+    "--bench-frames": Range(int, 0, 10**9),                   # bench --frames (0 = all)
+    "--stride": Range(int, 1, 10**6),
+    "--tune-every": Range(int, 1, 10**6),
+    "--ridge-lambda": Range(float, 0.0, 1e9, above=True),
+    "--paper-lambda": Range(float, 0.0, 1e9, above=True),
+}
+
+
+def number(flag: str, key: str | None = None):
+    """The argparse ``type=`` of a numeric flag, from :data:`FLAG_RANGES` (``key``: its entry when
+    it differs from the flag)."""
+    return FLAG_RANGES[key or flag].argparse_type(flag)
+
+
+def check_settings(settings: CaptureSettings) -> CaptureSettings:
+    """``settings`` if every numeric option is in its range (:attr:`Option.range`), else one
+    :class:`FacecapError` naming the first one out of range — for front ends that do not parse
+    flags (the Blender panels, a settings object built in Python)."""
+    for opt in OPTIONS:
+        value = getattr(settings, opt.field)
+        if field_type(opt.field) in (int, float) and value is not None:
+            opt.range.check(value, opt.cli_flag)
+    return settings
 
 
 # ------------------------------------------------------------------------ documentation
@@ -186,7 +312,8 @@ def add_arguments(parser: argparse.ArgumentParser, group_title: str = "capture s
         if kind is bool:
             target.add_argument(opt.cli_flag, action=argparse.BooleanOptionalAction, **kwargs)
         else:
-            target.add_argument(opt.cli_flag, type=kind, choices=CHOICES.get(opt.field),
+            target.add_argument(opt.cli_flag, type=kind if kind is str else opt.range.argparse_type(opt.cli_flag),
+                                choices=CHOICES.get(opt.field),
                                 metavar=None if opt.field in CHOICES else opt.field.split("_")[-1].upper(),
                                 **kwargs)
 
@@ -199,7 +326,7 @@ def given_options(args: argparse.Namespace) -> dict:
 
 def settings_from_args(args: argparse.Namespace, base: CaptureSettings | None = None) -> CaptureSettings:
     """``base`` (default :class:`CaptureSettings`) with the options given on the command line."""
-    return dataclasses.replace(base or CaptureSettings(), **given_options(args))
+    return check_settings(dataclasses.replace(base or CaptureSettings(), **given_options(args)))
 
 
 # ------------------------------------------------------------------------ frame lists

@@ -203,6 +203,9 @@ def check_rig_arrays(rig: "Rig", source) -> None:
     if max(np.abs(rig.neutral).max(), np.abs(rig.deltas).max(initial=0.0)) > MAX_COORDINATE:
         raise InputFileError(f"{source}: the rig's vertex coordinates exceed {MAX_COORDINATE:g} rig units; "
                              "export it in centimetres or metres")
+    if rig.n_shapes == 0:
+        raise InputFileError(f"{source}: the rig has no shapes (blendshapes); a rig needs a neutral and "
+                             "at least one expression")
     dup = sorted({n for n in rig.names if rig.names.count(n) > 1})
     if dup:
         raise InputFileError(f"{source}: several shapes are named {', '.join(dup[:5])}; shape names "

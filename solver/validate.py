@@ -94,6 +94,8 @@ def check_camera_for_image(camera, image_size, source="camera"):
 def check_rig_for_solving(rig, source="rig") -> None:
     """A rig a solve can use: 68 landmark vertices whose neutral positions span a plane or more
     (PnP needs them; a degenerate set gives OpenCV errors), finite vertices."""
+    if rig.n_shapes == 0:
+        raise InputFileError(f"{source}: the rig has no shapes (blendshapes) to solve")
     if rig.landmark_vertices is None:
         raise FacecapError(f"{source}: the rig has no landmark vertices; pass --landmark-vertices FILE "
                            "(a JSON list of 68 vertex indices in iBUG order)")

@@ -266,6 +266,7 @@ def actor_from_scan(rig: Rig, scan_obj_path, scan_landmarks, face_region, units=
     if rig.landmark_vertices is None:
         raise FacecapError("the rig has no landmark vertices: load it with its 68 iBUG landmark "
                            "vertex indices (e.g. ICT's vertex_indices.json)")
+    check_template_for_scan(rig)
     notify(progress, 0.0, "reading the scan")
     scan = read_scan(scan_obj_path)
     landmarks = read_scan_landmarks(scan_landmarks, scan.vertices)
@@ -278,6 +279,16 @@ def actor_from_scan(rig: Rig, scan_obj_path, scan_landmarks, face_region, units=
                       "transfer": time.perf_counter() - t1, "total": time.perf_counter() - t0}
     notify(progress, 1.0, "actor rig from the scan")
     return actor, report
+
+
+def check_template_for_scan(rig: Rig, source="the template rig") -> None:
+    """Before any fitting: the template has polygons (deformation transfer moves its triangles;
+    without them the fit would fail only after the whole NRICP) and at least one shape."""
+    if len(rig.face_offsets) < 2 or len(rig.face_indices) == 0:
+        raise FacecapError(f"{source} has no faces (polygons): transferring its expressions onto the "
+                           "scan needs them; give the rig as an OBJ set or a .npz written with its faces")
+    if rig.n_shapes == 0:
+        raise FacecapError(f"{source} has no shapes to transfer")
 
 
 def _check_region(face_region, n_vertices: int) -> np.ndarray:

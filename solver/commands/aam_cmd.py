@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from ..errors import FacecapError, InputFileError
-from ..options import parse_frame_list
+from ..options import number, parse_frame_list
 
 HELP = """\
 Train an Active Appearance Model of the performer (Fast Simultaneous Inverse Compositional fitting,
@@ -30,8 +30,8 @@ def register(subparsers) -> None:
                         "at least on the training frames")
     p.add_argument("--frames", help="comma-separated frame numbers to train on (0-based, as in the "
                                     "landmark file), e.g. 1,20,45; default: pick --n-frames diverse frames")
-    p.add_argument("--n-frames", type=int, default=15, help="frames to pick automatically (default 15)")
-    p.add_argument("--ref-iod", type=float, default=None,
+    p.add_argument("--n-frames", type=number("--n-frames"), default=15, help="frames to pick automatically (default 15)")
+    p.add_argument("--ref-iod", type=number("--ref-iod"), default=None,
                    help="inter-ocular distance of the model's reference frame in pixels "
                         "(default: the AAM's; larger is more precise and slower)")
     p.add_argument("--out", required=True, help="output model (.npz)")

@@ -64,6 +64,9 @@ def _write(rig, out: str) -> str:
 def _from_scan(args, rig):
     from ..actor.scan import actor_from_scan
 
+    from ..actor.scan import check_template_for_scan
+
+    check_template_for_scan(rig, args.rig)
     if not args.scan_landmarks:
         raise FacecapError("--scan needs --scan-landmarks: the scan's 68 iBUG landmarks (.ljson, a JSON "
                            "list of 68 points or of 68 vertex indices)")

@@ -50,6 +50,7 @@ from ..evaluation.metrics import Regions, shape_errors
 from ..session import CaptureSession
 from ..take import TakeSource
 from ..settings import CaptureSettings
+from ..options import number
 
 TRAIN_TAKES = (("captures", "livelinkface", "alexdjulin_rom", "alex_rom_3.csv"),
                ("captures", "livelinkface", "jmtechart", "MySlate_3_Jason_Millers_iPhone.csv"))
@@ -342,14 +343,14 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("bench", help="closed-loop benchmark of the priors (ICT rig, Live Link Face takes)",
                               description=__doc__.splitlines()[0])
     p.add_argument("--data", help="shared data folder (default: ../shared/data)")
-    p.add_argument("--frames", type=int, default=0, help="use only the first N test frames (0 = all)")
-    p.add_argument("--stride", type=int, default=1, help="use every k-th test frame")
-    p.add_argument("--tune-every", type=int, default=CHUNK_EVERY,
+    p.add_argument("--frames", type=number("--frames", "--bench-frames"), default=0, help="use only the first N test frames (0 = all)")
+    p.add_argument("--stride", type=number("--stride"), default=1, help="use every k-th test frame")
+    p.add_argument("--tune-every", type=number("--tune-every"), default=CHUNK_EVERY,
                    help=f"tune (b), (c) on {CHUNK}-frame excerpts of the training takes every N frames "
                         f"(default {CHUNK_EVERY})")
     p.add_argument("--sigmas", nargs="+", default=list(SIGMAS), help="pixel noise levels (default 1 2 4)")
-    p.add_argument("--ridge-lambda", type=float, help="skip tuning (b): use this λ")
-    p.add_argument("--paper-lambda", type=float,
+    p.add_argument("--ridge-lambda", type=number("--ridge-lambda"), help="skip tuning (b): use this λ")
+    p.add_argument("--paper-lambda", type=number("--paper-lambda"),
                    help="skip tuning (c): use this λ (relative: λ/P at the median training frame)")
     p.add_argument("--extra", nargs="*", help="extra methods to report, e.g. gaussian=8 neglog=4")
     p.add_argument("--skip-timing", action="store_true", help="skip the 50,000-frame training timing")

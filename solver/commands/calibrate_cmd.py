@@ -9,18 +9,23 @@
 from __future__ import annotations
 
 import argparse
-import math
 
-from ..errors import FacecapError
+from ..options import number
 
 
 def _pattern(text: str) -> tuple[int, int]:
+    """``"9x6"`` → ``(9, 6)``; each side in :data:`solver.options.FLAG_RANGES` ``--pattern`` (a
+    100000x100000 board would allocate 149 GiB of corner coordinates)."""
+    from ..options import FLAG_RANGES
+
     try:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"pattern must look like 9x6 (inner corners), got {text!r}") from None
-    if cols < 2 or rows < 2:
-        raise argparse.ArgumentTypeError("pattern needs at least 2x2 inner corners")
+        raise argparse.ArgumentTypeError(f"--pattern must look like 9x6 (inner corners), got {text!r}") from None
+    side = FLAG_RANGES["--pattern"]
+    if not (side.contains(cols) and side.contains(rows)):
+        raise argparse.ArgumentTypeError(f"--pattern: each side (inner corners) must be {side.describe()}, "
+                                         f"got {cols}x{rows}")
     return cols, rows
 
 
@@ -31,8 +36,8 @@ def register(subparsers) -> None:
     src.add_argument("--images", help="folder of checkerboard photos")
     src.add_argument("--video", help="video of a checkerboard")
     p.add_argument("--pattern", type=_pattern, default=(9, 6), help="inner corners, columns x rows (default 9x6)")
-    p.add_argument("--square", type=float, default=1.0, help="square size (any unit; default 1)")
-    p.add_argument("--max-views", type=int, default=40, help="use at most this many detected boards")
+    p.add_argument("--square", type=number("--square"), default=1.0, help="square size (any unit; default 1)")
+    p.add_argument("--max-views", type=number("--max-views"), default=40, help="use at most this many detected boards")
     p.add_argument("--out", required=True, help="camera JSON to write")
     p.set_defaults(func=run)
 
@@ -42,10 +47,6 @@ def run(args: argparse.Namespace) -> int:
     from ..fileio import check_output_path
 
     check_output_path(args.out, [args.images, args.video])
-    if not (math.isfinite(args.square) and args.square > 0):
-        raise FacecapError(f"--square must be a positive number (the square's size), got {args.square}")
-    if args.max_views < 3:
-        raise FacecapError(f"--max-views must be at least 3, got {args.max_views}")
     res = calibrate_checkerboard(args.images or args.video, args.pattern, args.square, args.max_views)
     res.camera.save(args.out)
     c = res.camera

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FacecapError
+from ..options import number
 from . import add_rig_arguments
 
 REGIONS = ("face", "mouth", "eyes")
@@ -41,7 +42,7 @@ def register(subparsers) -> None:
     p.add_argument("--gt-rig", help="with --gt-weights: the rig they drive, if not --rig (same topology)")
     p.add_argument("--allow-missing-shapes", action="store_true",
                    help="with --gt-weights: rig shapes without a ground-truth column count as 0")
-    p.add_argument("--gt-frame", type=int, help="frame number of a single --gt-meshes OBJ without one in its name")
+    p.add_argument("--gt-frame", type=number("--gt-frame"), help="frame number of a single --gt-meshes OBJ without one in its name")
     align = p.add_mutually_exclusive_group()
     align.add_argument("--correspondences", help="JSON [[gt_vertex, rig_vertex], …] for the rigid alignment")
     align.add_argument("--gt-landmarks", help="JSON/.ljson: 68 ground-truth landmark vertex indices or [x,y,z] points")
@@ -53,14 +54,14 @@ def register(subparsers) -> None:
                    help="measure at the rig's vertices (default) or at the ground truth's (different topology)")
     p.add_argument("--match", default="auto", choices=("auto", "frame", "time", "index"),
                    help="how frames are paired (default: frame numbers if both have them, else time)")
-    p.add_argument("--time-offset", type=float, default=0.0, help="seconds added to the ground-truth times")
+    p.add_argument("--time-offset", type=number("--time-offset"), default=0.0, help="seconds added to the ground-truth times")
     p.add_argument("--per-frame", action="store_true", help="print every frame (default: only for ≤ 40 frames)")
-    p.add_argument("--top", type=int, default=10, help="print the N worst frames (default 10)")
+    p.add_argument("--top", type=number("--top"), default=10, help="print the N worst frames (default 10)")
     p.add_argument("--report", help="write per-frame errors of every take to this CSV")
     p.add_argument("--heatmap", help="write a heat-map PNG (front and three-quarter views, takes side by side)")
-    p.add_argument("--heatmap-frames", type=int, nargs="+", help="frame numbers to draw (default: the worst frame)")
-    p.add_argument("--vmax", type=float, help="colour-scale maximum in cm (default: 99th percentile, rounded)")
-    p.add_argument("--supersample", type=int, default=1, help="heat-map anti-aliasing factor (default 1)")
+    p.add_argument("--heatmap-frames", type=number("--heatmap-frames"), nargs="+", help="frame numbers to draw (default: the worst frame)")
+    p.add_argument("--vmax", type=number("--vmax"), help="colour-scale maximum in cm (default: 99th percentile, rounded)")
+    p.add_argument("--supersample", type=number("--supersample"), default=1, help="heat-map anti-aliasing factor (default 1)")
     p.set_defaults(func=run)
 
 
@@ -223,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation.evaluate import default_regions
     from ..rig import load_rig
 
+    plan, report, heatmap = plan_outputs(args)
     rig = load_rig(args.rig, args.landmark_vertices)
     regions = default_regions(rig, _vertex_indices(args))
     evals = evaluate_takes(args, rig, regions)
@@ -245,12 +247,9 @@ def run(args: argparse.Namespace) -> int:
             worst = np.argsort(-np.nan_to_num(evals[0].total_cm2(), nan=-1))[: args.top]
             print(f"\n{len(worst)} worst frames of {evals[0].label} (face):")
             print(frame_table(evals, sorted(worst)))
-    if args.report:
-        write_report_csv(args.report, evals)
-        print(f"wrote {args.report}")
-    if args.heatmap:
+    img = None
+    if heatmap is not None:
         from ..evaluation.heatmap import heatmap_figure
-        from ..evaluation.figures import write_png
 
         if not same:
             raise FacecapError("--heatmap needs the --weights files to cover the same frames")
@@ -266,6 +265,27 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         rows, labels = heatmap_rows(evals, rig, positions)
         img = heatmap_figure(rows, args.vmax, row_labels=labels, supersample=args.supersample)
-        write_png(args.heatmap, img)
-        print(f"wrote {args.heatmap} ({img.shape[1]}×{img.shape[0]} px, {time.perf_counter() - t0:.2f} s)")
+        seconds = time.perf_counter() - t0
+    with plan:   # the report and the heat map together, or neither
+        if report is not None:
+            write_report_csv(plan.staged(report), evals)
+        if img is not None:
+            from ..evaluation.figures import write_png
+
+            write_png(plan.staged(heatmap), img)
+    if report is not None:
+        print(f"wrote {args.report}")
+    if img is not None:
+        print(f"wrote {args.heatmap} ({img.shape[1]}×{img.shape[0]} px, {seconds:.2f} s)")
     return 0
+
+
+def plan_outputs(args) -> tuple:
+    """``--report`` and ``--heatmap``, checked before any work against every input and each other."""
+    from ..fileio import OutputPlan
+
+    plan = OutputPlan([args.rig, args.landmark_vertices, args.vertex_indices, *args.weights, args.gt_weights,
+                       args.gt_meshes, args.gt_rig, args.correspondences, args.gt_landmarks])
+    report = plan.add(args.report, "--report", (".csv",)) if args.report else None
+    heatmap = plan.add(args.heatmap, "--heatmap", (".png",)) if args.heatmap else None
+    return plan, report, heatmap

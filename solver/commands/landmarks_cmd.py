@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import FacecapError, InputFileError
 from ..evaluation.figures import contact_sheet, face_tile, write_png
+from ..options import number
 from ..settings import DETECTORS, CaptureSettings
 
 HELP = """\
@@ -38,10 +39,10 @@ def register(subparsers) -> None:
                    help="write raw landmarks (default: Kalman-smoothed, solver.tracking.kalman.LandmarkKalman)")
     p.add_argument("--no-cnn", action="store_true",
                    help="dlib only: never fall back to the slow CNN face detector when HOG finds no face")
-    p.add_argument("--fps", type=float, help="frame rate of an image folder (default 30)")
-    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--fps", type=number("--fps"), help="frame rate of an image folder (default 30)")
+    p.add_argument("--max-frames", type=number("--max-frames"), help="stop after this many frames")
     p.add_argument("--overlay", help="also write a PNG contact sheet of a few frames with the points drawn")
-    p.add_argument("--overlay-frames", type=int, default=6, help="frames in the contact sheet (default 6)")
+    p.add_argument("--overlay-frames", type=number("--overlay-frames"), default=6, help="frames in the contact sheet (default 6)")
     p.add_argument("--out", required=True, help="output landmark file (.csv, .json; .pts for --image)")
     p.set_defaults(func=run)
 
@@ -88,27 +89,26 @@ def _make_smoother(enabled: bool, fps: float):
     return LandmarkKalman(dt=1.0 / fps if fps > 0 else 1 / 30)
 
 
-def _check_out(args) -> str:
-    """Check --out (and --overlay) before any detection; returns the landmark file's extension."""
-    from ..fileio import check_output_path
+def _check_out(args):
+    """Plan --out (and --overlay) before any detection: ``(plan, out, overlay)``
+    (:class:`~solver.fileio.OutputPlan`: both written together at the end, or neither)."""
+    from ..fileio import OutputPlan
 
-    inputs = [args.video, args.image, args.aam]
+    plan = OutputPlan([args.video, args.image, args.aam])
     allowed = (".csv", ".json", ".pts") if args.image else (".csv", ".json")
-    out = check_output_path(args.out, inputs, "--out", allowed)
-    if args.overlay:
-        check_output_path(args.overlay, [*inputs, args.out], "--overlay", (".png",))
-    if args.max_frames is not None and args.max_frames < 1:
-        raise FacecapError(f"--max-frames must be at least 1, got {args.max_frames}")
-    return out.suffix.lower()
+    out = plan.add(args.out, "--out", allowed)
+    overlay = plan.add(args.overlay, "--overlay", (".png",)) if args.overlay else None
+    return plan, out, overlay
 
 
 def run(args) -> int:
     from ..landmarks.detectors import DlibSource, MediaPipeSource, _load_aam, landmarks_from_image
-    from ..landmarks.io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
+    from ..landmarks.io import LandmarkTrack, write_landmarks
     from ..landmarks.video import open_video, read_image
 
+    plan, target, overlay = _check_out(args)
+    ext = target.suffix.lower()
     out = Path(args.out)
-    ext = _check_out(args)
     if args.aam and not Path(args.aam).is_file():
         raise InputFileError(f"--aam {args.aam}: not found")
     aam = _load_aam(args.aam) if args.aam else None
@@ -122,9 +122,10 @@ def run(args) -> int:
         dt = time.perf_counter() - t0
         if pts is None:
             raise FacecapError(f"{args.image}: no face found (try --detector mediapipe, or a larger/frontal face)")
-        write_landmarks(out, LandmarkTrack.single(pts, img.shape[1], img.shape[0]))
-        if args.overlay:
-            write_png(args.overlay, face_tile(img, pts, Path(args.image).name, 512), compression=9)
+        with plan:
+            write_landmarks(plan.staged(target), LandmarkTrack.single(pts, img.shape[1], img.shape[0]))
+            if overlay is not None:
+                write_png(plan.staged(overlay), face_tile(img, pts, Path(args.image).name, 512), compression=9)
         print(f"landmarks: 1 frame, 0 lost, {1 / dt:.1f} frames/s ({args.detector}) -> {out}")
         return 0
 
@@ -137,13 +138,22 @@ def run(args) -> int:
     total = reader.frame_count if args.max_frames is None else min(reader.frame_count, args.max_frames)
     n_tiles = max(0, args.overlay_frames) if args.overlay else 0
     wanted = set(np.linspace(0, max(total - 1, 0), n_tiles).round().astype(int).tolist()) if n_tiles else set()
+    # Stream: one decoded frame at a time; CSV rows go straight to a staged file (renamed at the end).
+    with plan:
+        return _detect(args, plan, target, overlay, reader, source, smoother, aam, total, wanted, ext)
+
+
+def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, wanted, ext) -> int:
+    """Detect every frame into the plan's staged files (renamed into place when the plan ends)."""
+    from ..landmarks.io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
+
+    out = Path(args.out)
     tiles: list[np.ndarray] = []
     progress = ProgressLine(total)
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
     n = lost = 0
     t0 = time.perf_counter()
-    # Stream: one decoded frame at a time; CSV rows go straight to a temporary file (atomic at the end).
-    csv_writer = LandmarkCsvWriter(out, reader.width, reader.height) if ext == ".csv" else None
+    csv_writer = LandmarkCsvWriter(plan.staged(target), reader.width, reader.height) if ext == ".csv" else None
     try:
         if csv_writer:
             csv_writer.__enter__()
@@ -180,9 +190,9 @@ def run(args) -> int:
     if n == 0:
         raise InputFileError(f"{args.video}: no frames decoded")
     if not csv_writer:
-        write_landmarks(out, LandmarkTrack.from_frames(json_rows, reader.width, reader.height))
-    if args.overlay and tiles:
-        write_png(args.overlay, contact_sheet(tiles), compression=9)
+        write_landmarks(plan.staged(target), LandmarkTrack.from_frames(json_rows, reader.width, reader.height))
+    if overlay is not None and tiles:
+        write_png(plan.staged(overlay), contact_sheet(tiles), compression=9)
     mode = args.detector + (" + AAM" if aam is not None else "") + (", raw" if args.no_smooth else ", smoothed")
     print(f"landmarks: {n} frames, {lost} lost, {n / dt:.1f} frames/s ({mode}) -> {out}")
     if lost == n:

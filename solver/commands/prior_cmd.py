@@ -11,10 +11,10 @@ marker captures are solved into the rig's weights with the paper's bounded L1/Ti
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 from ..errors import FacecapError
+from ..options import number
 from . import add_rig_arguments
 
 
@@ -26,10 +26,6 @@ def run(args: argparse.Namespace) -> int:
 
     check_output_path(args.out, [args.rig, args.landmark_vertices, args.marker_map,
                                  *(args.captures or []), *(args.markers or [])])
-    for flag, value in (("--bandwidth-scale", args.bandwidth_scale), ("--min-std", args.min_std),
-                        ("--beta", args.beta), ("--eps", args.eps)):
-        if not (math.isfinite(value) and value > 0 or (flag == "--beta" and value == 0)):
-            raise FacecapError(f"{flag} must be a positive number, got {value}")
     rig = load_rig(args.rig, args.landmark_vertices)
     print(f"rig: {rig.n_shapes} shapes ({int(rig.upper_mask.sum())} upper, "
           f"{int((~rig.upper_mask).sum())} lower face)")
@@ -59,11 +55,11 @@ def register(subparsers) -> None:
     p.add_argument("--marker-map", metavar="JSON",
                    help='marker → vertex map {"marker": vertex_index} (default: markers with iBUG '
                         'equivalents, AnimFace names, place the others on the rig\'s face)')
-    p.add_argument("--beta", type=float, default=1e-3, help="L1 weight β of the marker fit (rig units²)")
-    p.add_argument("--eps", type=float, default=1e-6, help="Tikhonov ε of the marker fit")
+    p.add_argument("--beta", type=number("--beta"), default=1e-3, help="L1 weight β of the marker fit (rig units²)")
+    p.add_argument("--eps", type=number("--eps"), default=1e-6, help="Tikhonov ε of the marker fit")
     p.add_argument("--kernel", choices=("full", "isotropic"), default="full",
                    help="KDE kernel: full covariance (default) or the paper's single σ")
-    p.add_argument("--bandwidth-scale", type=float, default=1.0, help="multiplier on the automatic KDE bandwidth")
-    p.add_argument("--min-std", type=float, default=0.02, help="floor on each shape's std before sphering")
+    p.add_argument("--bandwidth-scale", type=number("--bandwidth-scale"), default=1.0, help="multiplier on the automatic KDE bandwidth")
+    p.add_argument("--min-std", type=number("--min-std"), default=0.02, help="floor on each shape's std before sphering")
     p.add_argument("--out", required=True, help="output prior .npz")
     p.set_defaults(func=run)

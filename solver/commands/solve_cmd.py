@@ -96,29 +96,45 @@ def _take(args, settings):
     return TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam)
 
 
+def plan_outputs(args, inputs) -> tuple:
+    """The run's :class:`~solver.fileio.OutputPlan`: ``--out``, its quality sidecars
+    (``OUT.quality.csv``/``.png`` unless ``--no-quality``) and ``--actor-out``, all checked now
+    against the inputs and each other."""
+    from ..evaluation.quality import quality_path
+    from ..fileio import OutputPlan
+
+    plan = OutputPlan(inputs)
+    out = plan.add(args.out, "--out")
+    if not args.no_quality:
+        report = quality_path(out)
+        plan.add(report, "the quality report (--no-quality: none)")
+        plan.add(report.with_suffix(".png"), "the quality plot (--no-quality: none)")
+    actor_out = plan.add(args.actor_out, "--actor-out", (".npz",)) if args.actor_out else None
+    return plan, out, actor_out
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..fileio import check_output_path
     from ..session import CaptureSession
     from ..take import resolve_camera
 
     inputs = [args.landmarks, args.video, args.rig, args.landmark_vertices, args.camera, args.prior, args.aam]
-    check_output_path(args.out, inputs)
     settings = settings_from_args(args)
-    if args.actor_out:
-        if settings.actor_calibration == "off":
-            raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
-                               "add one, or fit an actor with 'python -m solver fit-actor'")
-        check_output_path(args.actor_out, inputs + [args.out], "--actor-out", (".npz",))
+    if args.actor_out and settings.actor_calibration == "off":
+        raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
+                           "add one, or fit an actor with 'python -m solver fit-actor'")
+    plan, out, actor_out = plan_outputs(args, inputs)
     rig = _load_rig(args)
     prior = _load_prior(args, rig, settings)
     take = _take(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)
-    result.write(args.out, args.format)
-    written = [] if args.no_quality else result.write_quality(args.out)
-    if args.actor_out and result.actor_rig is not None:
-        result.actor_rig.save(args.actor_out)
-        written.append(args.actor_out)
+    with plan:   # every output renamed into place together, or none
+        result.write(plan.staged(out), args.format)
+        if not args.no_quality:
+            result.write_quality(plan.staged(out))
+        if actor_out is not None and result.actor_rig is not None:
+            result.actor_rig.save(plan.staged(actor_out))
+    written = [str(p) for p in plan.written if p != out]
     if result.actor_report is not None and not args.quiet:
         print(result.actor_report.summary(), file=sys.stdout)
     for line in result.warnings:

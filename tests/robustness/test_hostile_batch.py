@@ -111,3 +111,69 @@ def test_batch_sigterm_exits_143_and_writes_nothing(batch_case, tmp_path):
     assert proc.returncode == 143, stderr
     assert "facecap batch: terminated; nothing written" in stderr and "Traceback" not in stderr
     assert not out.exists() and not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+
+
+# ----------------------------------------------------------------------------- the output plan (issue 18)
+def _new_files(folder: Path, before: set) -> set:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")} - before
+
+
+@pytest.mark.blender
+def test_batch_checks_every_take_and_every_output_before_the_first_take(batch_case, tmp_path):
+    """A later take's bad landmarks, a take name leaving the output folder, a report or export
+    over an input, a bad number: refused before the first take is solved, nothing new written."""
+    d = batch_case
+    import shutil
+
+    shutil.copy(d / "a.mp4", tmp_path / "b.mp4")
+    write_track(tmp_path / "b.csv", np.full((8, 68, 2), 50.0), size=(960, 540))     # wrong size: take 2
+    base = ["--blend", d / "rigs.blend", "--rig-object", "Face"]
+    out = tmp_path / "out" / "o.blend"
+    before = snapshot(d)
+    listed = {str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")}
+    r = _batch(d, *base, "--video", d / "a.mp4", tmp_path / "b.mp4", "--landmarks", d / "a.csv", tmp_path / "b.csv",
+               "--out", out)
+    _batch_error(r, "960x540 images but")
+    assert "take 1/2" not in r.stdout                  # refused before the first take ran
+    write_track(tmp_path / "x.csv", np.full((8, 68, 2), 50.0), size=(160, 120))
+    write_track(tmp_path / "x.quality.csv", np.full((8, 68, 2), 50.0), size=(160, 120))
+    kept = (tmp_path / "x.quality.csv").read_bytes()
+    listed = {str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")}
+    cases = [
+        (["--video", d / "a.mp4", "--landmarks", d / "a.csv", "--take-name", "../../evil", "--out", out],
+         "outside the output folder"),
+        (["--video", d / "a.mp4", "--landmarks", tmp_path / "x.quality.csv", "--take-name", "x",
+          "--out", tmp_path / "o.blend"], "is also an input"),                          # report over an input
+        (["--video", d / "a.mp4", "--landmarks", tmp_path / "x.csv", "--take-name", "x", "--no-quality",
+          "--export-llf", tmp_path, "--out", tmp_path / "o.blend"], "is also an input"),  # x_Face.csv
+        (["--video", d / "a.mp4", "--landmarks", d / "a.csv", "--rig-scale", "0", "--import-rig", d,
+          "--out", out], "--rig-scale must be a number > 0"),
+        (["--video", d / "a.mp4", d / "a.mp4", "--landmarks", d / "a.csv", d / "a.csv", "--out", out],
+         "two takes are named 'a'"),
+        (["--video", d / "a.mp4", "--landmarks", d / "a.csv", "--out", str(tmp_path / "newdir") + "/"],
+         "names a folder"),
+    ]
+    (tmp_path / "x_Face.csv").write_bytes((tmp_path / "x.csv").read_bytes())
+    cases[2][0][3] = tmp_path / "x_Face.csv"                    # the export would replace this input
+    listed = {str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")}
+    for argv, fragment in cases:
+        r = _batch(d, *base, *argv)
+        _batch_error(r, fragment)
+        assert "take 1/" not in r.stdout, argv
+        assert not _new_files(tmp_path, listed), (argv, _new_files(tmp_path, listed))
+    assert (tmp_path / "x.quality.csv").read_bytes() == kept
+    assert not (tmp_path.parent / "evil.quality.csv").exists()
+    assert_untouched(d, before)
+
+
+@pytest.mark.blender
+def test_batch_writes_its_reports_and_exports_together(batch_case, tmp_path):
+    d = batch_case
+    out = tmp_path / "out" / "o.blend"
+    r = _batch(d, "--blend", d / "rigs.blend", "--rig-object", "Face", "--video", d / "a.mp4",
+               "--landmarks", d / "a.csv", "--export-llf", tmp_path / "llf", "--out", out)
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in out.parent.iterdir())
+    assert names == ["a.quality.csv", "a.quality.png", "o.blend"], names
+    assert sorted(p.name for p in (tmp_path / "llf").iterdir()) == ["a_Face.csv"]
+    assert not [p for p in tmp_path.rglob(".facecap-stage*")]

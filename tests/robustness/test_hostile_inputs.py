@@ -349,16 +349,16 @@ def test_train_aam_absurd_ref_iod_fails_at_once(case, capsys):
     write_track(case / "l.csv", case_points(case))
     t = time.perf_counter()
     error_of(capsys, ["train-aam", "--video", case / "lm.csv", "--landmarks", case / "l.csv",
-                      "--ref-iod", "1e6", "--out", case / "m.npz"], "must stay within 8–256 px")
+                      "--ref-iod", "1e6", "--out", case / "m.npz"], "--ref-iod must be a number from 16 to 256")
     assert time.perf_counter() - t < 5 and not (case / "m.npz").exists()
     error_of(capsys, ["train-aam", "--video", case / "lm.csv", "--landmarks", case / "l.csv",
-                      "--ref-iod", "nan", "--out", case / "m.npz"], "must stay within")
+                      "--ref-iod", "nan", "--out", case / "m.npz"], "--ref-iod must be")
 
 
 @pytest.mark.parametrize("square", ["nan", "inf", "-1", "0"])
 def test_calibrate_bad_square(tmp_path, capsys, square):
     error_of(capsys, ["calibrate", "--images", tmp_path, "--square", square, "--out", tmp_path / "c.json"],
-             "--square must be a positive number")
+             "--square must be a number > 0")
 
 
 # ----------------------------------------------------------------------------- output locations
@@ -439,7 +439,10 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     proc = subprocess.Popen([sys.executable, "-m", "solver", "landmarks", "--video", str(video), "--no-cnn",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     deadline = time.time() + 120
-    while not list(tmp_path.glob(".L.csv.*.tmp*")) and time.time() < deadline and proc.poll() is None:
+    def staged():   # the rows stream into a temporary file in the run's staging folder
+        return list(tmp_path.glob(".facecap-stage.*/.L.csv.*.tmp*")) + list(tmp_path.glob(".L.csv.*.tmp*"))
+
+    while not staged() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     time.sleep(0.3)
     assert proc.poll() is None, proc.communicate()
@@ -448,4 +451,4 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     assert proc.returncode == code, stderr
     assert ("terminated" if sig == signal.SIGTERM else "interrupted") in stderr and "Traceback" not in stderr
     assert out.read_text() == "old\n"
-    assert not list(tmp_path.glob(".L.csv.*"))
+    assert not list(tmp_path.glob(".L.csv.*")) and not list(tmp_path.glob(".facecap-stage.*"))

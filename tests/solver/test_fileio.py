@@ -135,3 +135,76 @@ def test_sigterm_raises_terminated_inside_and_nothing_outside(tmp_path):
     assert exit_code(info.value) == 143 and exit_code(KeyboardInterrupt()) == 130
     assert not target.exists() and leftovers(tmp_path) == []
     assert signal.getsignal(signal.SIGTERM) is before  # the handler is gone after the block
+
+
+# ------------------------------------------------------------------ the output plan (issue 18)
+from solver.fileio import OutputPlan  # noqa: E402  (the plan's tests, kept together)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt(), Terminated()])
+def test_output_plan_is_all_or_nothing(tmp_path, exc):
+    old = tmp_path / "a.csv"
+    old.write_text("old\n")
+    plan = OutputPlan([])
+    a, b = plan.add(old), plan.add(tmp_path / "new" / "deeper" / "b.png", "--heatmap")
+    with pytest.raises(type(exc)):
+        with plan:
+            atomic_write_text(plan.staged(a), "new\n")
+            atomic_write_text(plan.staged(b), "png")
+            raise exc
+    assert old.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv"]   # no staging folder, no made folder
+
+
+def test_output_plan_writes_everything_at_the_end(tmp_path):
+    plan = OutputPlan([])
+    a, b = plan.add(tmp_path / "a.csv"), plan.add(tmp_path / "sub" / "b.csv", "--report")
+    with plan:
+        atomic_write_text(plan.staged(a), "A")
+        atomic_write_text(plan.staged(b), "B")
+        assert not a.exists() and not b.exists()          # nothing in place before the block ends
+    assert a.read_text() == "A" and b.read_text() == "B" and plan.written == [a, b]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a.csv", "b.csv", "sub"]
+
+
+def test_output_plan_refuses_inputs_each_other_folders_and_escapes(tmp_path):
+    inp = tmp_path / "in.csv"
+    inp.write_text("x\n")
+    os.link(inp, tmp_path / "hard.csv")
+    os.symlink(inp, tmp_path / "soft.csv")
+    plan = OutputPlan([inp])
+    for spelling in (inp, tmp_path / "." / "in.csv", tmp_path / "hard.csv", tmp_path / "soft.csv"):
+        with pytest.raises(OutputFileError, match="is also an input"):
+            plan.add(spelling)
+    plan.add(tmp_path / "out.csv")
+    with pytest.raises(OutputFileError, match="is also an input or another output"):
+        plan.add(tmp_path / "sub" / ".." / "out.csv", "--report")
+    with pytest.raises(OutputFileError, match="names a folder"):
+        plan.add(str(tmp_path / "newdir") + "/")
+    with pytest.raises(OutputFileError, match="outside the output folder"):
+        plan.add(tmp_path / "takes" / ".." / ".." / "evil.csv", "take", within=tmp_path / "takes")
+    assert not (tmp_path / "newdir").exists()
+
+
+def test_solve_keeps_the_old_output_when_a_sidecar_fails(tmp_path, monkeypatch):
+    """The quality plot fails after the weights were computed: the old weights file stays
+    byte-identical and no report is left (all or nothing)."""
+    import solver.evaluation.quality as quality
+    from solver.cli import main
+    from tests.robustness.hostile_helpers import make_case, solve_argv
+
+    d = make_case(tmp_path / "case")
+    (d / "w.csv").write_text("old weights\n")
+
+    def broken(*_a, **_k):
+        raise OutputFileError("the plot cannot be written (simulated)")
+
+    monkeypatch.setattr(quality, "plot_quality", broken)
+    argv = [str(a) for a in solve_argv(d, "w.csv")]
+    argv.remove("--no-quality")
+    assert main(argv) == 2
+    assert (d / "w.csv").read_text() == "old weights\n"
+    assert not (d / "w.quality.csv").exists() and not list(d.glob(".facecap-stage.*"))
+    monkeypatch.undo()
+    assert main(argv) == 0
+    assert {"w.csv", "w.quality.csv", "w.quality.png"} <= {p.name for p in d.iterdir()}

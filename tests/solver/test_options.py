@@ -36,6 +36,8 @@ def _changed_value(field: str) -> tuple[list[str], object]:
         new = next(c for c in CHOICES[field] if c != value)
         return [opt.cli_flag, new], new
     new = (value + 1) if kind is int else (0.5 if not value else value * 2)
+    if not opt.range.contains(new):            # e.g. a fraction at 0.75: halfway to its maximum
+        new = (value + opt.maximum) / 2
     return [opt.cli_flag, str(new)], new
 
 
@@ -69,10 +71,32 @@ def test_every_option_is_a_batch_flag():
     _check_parser(batch_parser(), ["--video", "v.mp4", "--rig-object", "Face", "--out", "o.blend"])
 
 
-def test_bad_option_values_are_one_clear_error():
+def test_bad_option_values_are_one_clear_error(capsys):
     solve = _subparser(build_parser(), "solve")
-    args = solve.parse_args(["--rig", "r", "--landmarks", "l", "--out", "o", "--lambda", "-3"])
-    from solver.errors import FacecapError
+    with pytest.raises(SystemExit) as exc:
+        solve.parse_args(["--rig", "r", "--landmarks", "l", "--out", "o", "--lambda", "-3"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "--lambda must be a number > 0" in err[0], err
 
-    with pytest.raises(FacecapError, match="positive"):
-        settings_from_args(args)
+
+@pytest.mark.parametrize("flag, value", [("--prior-scale", "nan"), ("--fit-iterations", "0"),
+                                         ("--fit-iterations", "1e9"), ("--min-inlier-fraction", "inf"),
+                                         ("--actor-seconds", "-1"), ("--jaw-weight", "-0.5")])
+def test_every_numeric_option_has_a_range(flag, value, capsys):
+    solve = _subparser(build_parser(), "solve")
+    with pytest.raises(SystemExit):
+        solve.parse_args(["--rig", "r", "--landmarks", "l", "--out", "o", flag, value])
+    assert f"{flag} must be" in capsys.readouterr().err
+
+
+def test_settings_made_elsewhere_are_checked_by_the_same_ranges():
+    from solver.errors import FacecapError
+    from solver.options import check_settings
+
+    with pytest.raises(FacecapError, match="--fit-iterations must be a whole number from 1 to 1000"):
+        check_settings(dataclasses.replace(CaptureSettings(), fit_iterations=0))
+    assert check_settings(CaptureSettings()) == CaptureSettings()
+    for opt in OPTIONS:                          # the defaults are inside their own ranges
+        if field_type(opt.field) in (int, float) and default(opt.field) is not None:
+            assert opt.range.contains(default(opt.field)), opt.field
