@@ -494,19 +494,30 @@ def load_rig(path: str | os.PathLike, landmark_vertices: str | os.PathLike | np.
     return rig
 
 
-def write_obj_set(rig: Rig, folder: str | os.PathLike) -> Path:
-    """Write ``rig`` as an OBJ set that :func:`load_obj_folder` reads back: ``neutral.obj`` and
-    ``expressions/<name>.obj`` (same faces).  Each file is written atomically."""
+def obj_set_paths(names: list[str], folder: str | os.PathLike) -> list[Path]:
+    """The files :func:`write_obj_set` writes: ``neutral.obj``, then ``expressions/<name>.obj``."""
     folder = Path(folder)
-    (folder / "expressions").mkdir(parents=True, exist_ok=True)
+    return [folder / "neutral.obj", *(folder / "expressions" / f"{name}.obj" for name in names)]
+
+
+def write_obj_set(rig: Rig, folder: str | os.PathLike, where=None) -> Path:
+    """Write ``rig`` as an OBJ set that :func:`load_obj_folder` reads back: ``neutral.obj`` and
+    ``expressions/<name>.obj`` (same faces).  Each file is written atomically; ``where`` maps each
+    target to the path actually written (an :meth:`solver.fileio.OutputPlan.staged`, so the whole
+    set appears at once)."""
+    folder = Path(folder)
+    if where is None:
+        (folder / "expressions").mkdir(parents=True, exist_ok=True)
+        where = lambda p: p   # noqa: E731
     o = rig.face_offsets
     face_text = "".join("f " + " ".join(str(i + 1) for i in rig.face_indices[o[k]:o[k + 1]]) + "\n"
                         for k in range(len(o) - 1))
 
     def write(path: Path, verts: np.ndarray) -> None:
-        atomic_write_text(path, "".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in verts) + face_text)
+        atomic_write_text(where(path), "".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in verts) + face_text)
 
-    write(folder / "neutral.obj", rig.neutral)
-    for name, delta in zip(rig.names, rig.deltas):
-        write(folder / "expressions" / f"{name}.obj", rig.neutral + delta)
+    paths = obj_set_paths(rig.names, folder)
+    write(paths[0], rig.neutral)
+    for path, delta in zip(paths[1:], rig.deltas):
+        write(path, rig.neutral + delta)
     return folder

@@ -52,12 +52,17 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _write(rig, out: str) -> str:
+def _is_folder(out: str) -> bool:
+    return out.endswith(("/", "\\")) or Path(out).is_dir()
+
+
+def _write(rig, out: str, plan) -> str:
+    """Write the actor through the run's plan: the .npz, or the whole OBJ set at once."""
     from ..rig import write_obj_set
 
-    if out.endswith(("/", "\\")) or Path(out).is_dir():
-        return str(write_obj_set(rig, out))
-    rig.save(out)
+    if _is_folder(out):
+        return str(write_obj_set(rig, out, where=plan.staged))
+    rig.save(plan.staged(out))
     return out
 
 
@@ -98,17 +103,23 @@ def _from_landmarks(args, rig):
     return fit_actor_from_landmarks(rig, track, camera, prior, neutral, settings)
 
 
-def _check_out(out: str, inputs: list) -> None:
-    """Before the work: the .npz (or, for an OBJ set, a file in the folder) can be written and
-    replaces no input."""
-    from ..fileio import check_output_path
+def _plan(out: str, inputs: list, names: list[str]):
+    """Before the work: the .npz, or every file of the OBJ set (``neutral.obj``,
+    ``expressions/<shape>.obj``), planned (:class:`~solver.fileio.OutputPlan`): writable,
+    replacing no input, all written together at the end."""
+    from ..fileio import OutputPlan
+    from ..rig import obj_set_paths
 
-    folder = out.endswith(("/", "\\")) or Path(out).is_dir()
-    target = Path(out) / "neutral.obj" if folder else Path(out)
-    check_output_path(target, inputs, "--out", None if folder else (".npz",))
+    plan = OutputPlan(inputs)
+    if not _is_folder(out):
+        plan.add(out, "--out", (".npz",))
+        return plan
     for inp in inputs:
-        if folder and Path(inp).resolve() == Path(out).resolve():
+        if Path(inp).resolve() == Path(out).resolve():
             raise FacecapError(f"--out {out}: is also an input; write the actor rig elsewhere")
+    for path in obj_set_paths(names, out):
+        plan.add(path, "--out (OBJ set)", within=out)
+    return plan
 
 
 def run(args: argparse.Namespace) -> int:
@@ -116,12 +127,14 @@ def run(args: argparse.Namespace) -> int:
 
     inputs = [p for p in (args.rig, args.landmark_vertices, args.landmarks, args.scan, args.scan_landmarks,
                           args.camera, args.prior) if p]
-    _check_out(args.out, inputs)
+    _plan(args.out, inputs, [])           # the output's folder and name, before the rig is read
     rig = load_rig(args.rig, args.landmark_vertices)
     if rig.landmark_vertices is None:
         raise FacecapError(f"{args.rig}: the rig has no landmark vertices; pass --landmark-vertices FILE")
+    plan = _plan(args.out, inputs, rig.names)
     actor, report = _from_scan(args, rig) if args.scan else _from_landmarks(args, rig)
-    written = _write(actor, args.out)
+    with plan:
+        written = _write(actor, args.out, plan)
     if not args.quiet:
         print(report.summary(), file=sys.stdout)
         print(f"wrote {written}", file=sys.stdout)

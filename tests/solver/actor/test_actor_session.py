@@ -91,6 +91,18 @@ def fit_actor(d, *extra):
                  "--jaw-mode", "fixed", *extra])
 
 
+def test_fit_actor_writes_an_obj_set_all_at_once(files, tmp_path, capsys):
+    """``--out DIR/``: the whole OBJ set appears together (staged, then renamed), and reads back."""
+    from solver.rig import load_rig
+
+    d = files
+    assert fit_actor(d, "--landmarks", str(d / "take.csv"), "--no-prior", "--neutral-frames", "0",
+                     "--out", str(tmp_path / "set") + "/") == 0
+    back = load_rig(tmp_path / "set", use_cache=False)
+    assert back.names == load_rig(d / "rig.npz").names
+    assert not list(tmp_path.rglob(".facecap-stage.*"))
+
+
 def test_fit_actor_from_landmarks_writes_a_rig_that_solve_reads(files, case, capsys):
     rig, perf, off, _, _ = case
     d = files
