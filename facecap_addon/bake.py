@@ -67,6 +67,25 @@ def camera_from_rig_matrices(rvecs: np.ndarray, tvecs: np.ndarray, unit_scale: f
     return out
 
 
+def driven_shape_keys(key, names) -> list[str]:
+    """The shape keys among ``names`` whose value a driver sets: a keyframe on them has no effect
+    (the driver overrides it every frame), so they are skipped and reported, their drivers left alone."""
+    ad = key.animation_data if key is not None else None
+    if ad is None:
+        return []
+    driven = {fc.data_path for fc in ad.drivers}
+    return [n for n in names if keyframes.shape_key_path(n) in driven]
+
+
+def driven_warning(obj, skipped: list[str]) -> list[str]:
+    """The one-line warning about shape keys not baked because a driver sets them (or none)."""
+    if not skipped:
+        return []
+    shown = ", ".join(skipped[:5]) + (f" and {len(skipped) - 5} more" if len(skipped) > 5 else "")
+    return [f"{obj.name}: {len(skipped)} shape key(s) driven by a driver were not keyed (a key would have "
+            f"no effect; their drivers are left alone): {shown}"]
+
+
 def bake_result(scene, obj, key_names, result, action_name: str, replace: bool = False,
                 interpolation: str = "LINEAR", head_pose: str = "NONE", cam_obj=None,
                 clip=None) -> dict:
@@ -78,7 +97,24 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
     (:func:`.livelink_io.tag_action`), so it exports as a Live Link Face take with its head pose.
     With ``clip``, the solved landmarks projected into the image are also written as the
     ``FaceCapFit.*`` tracks (locked, orange): the fit drawn over the footage in the clip editor.
+
+    Shape keys driven by a driver are not keyed (``out["skipped_driven"]`` lists them); a take with
+    no solved frame, or whose every shape key is driven, creates nothing and raises
+    :class:`solver.errors.FacecapError` (no empty Action is left behind).
     """
+    from solver.errors import FacecapError
+
+    if result.n_frames == 0 or result.n_lost == result.n_frames:
+        raise FacecapError(f"{action_name}: nothing to bake: no frame was solved (no face found in the take)")
+    key_names = list(key_names)
+    skipped = driven_shape_keys(obj.data.shape_keys, key_names)
+    if skipped and len(skipped) == len(key_names):
+        raise FacecapError(f"{obj.name}: every shape key is driven by a driver; keys on them would have "
+                           "no effect, so nothing was baked (remove the drivers or solve another rig)")
+    if skipped:
+        keep = [j for j, n in enumerate(key_names) if n not in skipped]
+        result = _with_columns(result, keep)
+        key_names = [key_names[j] for j in keep]
     frames = keyframes.scene_frames(scene, result.times)
     if clip is not None and result.projected is not None:
         write_landmark_tracks(clip, result.frames, result.projected, FIT_PREFIX, FIT_COLOR)
@@ -88,7 +124,7 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
                                        channels=take.channels)
     livelink_io.tag_action(action, take)   # tagged solved: prior training from Actions skips it
     store_quality(action, result, frames)
-    out = {"action": action, "frames": frames}
+    out = {"action": action, "frames": frames, "skipped_driven": skipped}
     if head_pose in ("OBJECT", "CAMERA"):
         if cam_obj is None:
             cam_obj = setup_blender_camera(scene, result.camera)
@@ -96,6 +132,14 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
                                             f"{action_name}_head" if head_pose == "OBJECT"
                                             else f"{action_name}_camera", replace, interpolation)
     return out
+
+
+def _with_columns(result, keep: list[int]):
+    """``result`` with only the weight columns ``keep`` (the shapes that are baked)."""
+    import dataclasses
+
+    return dataclasses.replace(result, weights=result.weights[:, keep],
+                               names=[result.names[j] for j in keep])
 
 
 def bake_head_pose(scene, obj, cam_obj, result, frames, mode: str, name: str, replace: bool,

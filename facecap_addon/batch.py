@@ -66,7 +66,7 @@ from solver.take import TakeSource, build_prior, detect_steps, open_video_checke
 from solver.validate import check_track_for_video  # noqa: E402
 
 from . import livelink_io, retarget_io, rig_io, scene_io  # noqa: E402
-from .bake import bake_result  # noqa: E402
+from .bake import bake_result, driven_warning  # noqa: E402
 
 
 class BatchError(FacecapError):
@@ -434,6 +434,8 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
                 cam_obj = scene_io.setup_blender_camera(scene, camera, clip)
             out = bake_result(scene, obj, keys, result, name, args.replace, "LINEAR",
                               args.head_pose.upper(), cam_obj, clip if len(rigs) == 1 else None)
+            for line in driven_warning(obj, out["skipped_driven"]):
+                warn(f"{take_name} → {line}")
             if not args.no_quality:   # named after the take (planned up front), not the Action's final name
                 staged = plan.staged(paths[(i, k)]["quality"])          # …/NAME.quality.csv
                 result.write_quality(staged.with_name(staged.name[: -len(".quality.csv")] + ".csv"))

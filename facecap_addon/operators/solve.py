@@ -12,7 +12,7 @@ from solver.session import CaptureSession
 from solver.take import TakeSource, build_prior
 
 from .. import scene_io
-from ..bake import bake_result
+from ..bake import bake_result, driven_warning
 from ..settings import capture_settings
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_all, rig_object, why_busy,
                      why_no_clip, why_no_landmark_vertices)
@@ -81,8 +81,8 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
                        if result.actor_report is not None else ""))
         if op is not None:
             op.report({"INFO"}, s.status)
-            for line in result.warnings:  # frames rejected, nothing solved, a poor fit
-                op.report({"WARNING"}, line)
+            for line in result.warnings + driven_warning(obj, out["skipped_driven"]):
+                op.report({"WARNING"}, line)  # frames rejected, nothing solved, a poor fit, drivers
         return out
     return StepJob(gen, finish, f"Solving {name}")
 

@@ -288,3 +288,34 @@ def test_bake_with_channels_same_keys_with_or_without_fcurve_copy(copy, monkeypa
     assert props["HeadYaw"].group.name == keyframes.CHANNEL_GROUP
     for fc in keyframes.iter_fcurves(act):
         assert {kp.interpolation for kp in fc.keyframe_points} == {"LINEAR"}
+
+
+def test_driven_shape_key_is_reported_and_skipped_when_baking():
+    """A driver sets eyeBlink_L: a keyframe on it would have no effect, so it is not keyed, it is
+    listed, and its driver is left alone (issue 18)."""
+    from facecap_addon import compat
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Driven")
+    fc = obj.data.shape_keys.key_blocks["eyeBlink_L"].driver_add("value")
+    fc.driver.expression = "0.5"
+    out = bake.bake_result(scene, obj, names, _take_result(), "driven")
+    paths = {c.data_path for c in compat.iter_fcurves(out["action"])}
+    assert out["skipped_driven"] == ["eyeBlink_L"]
+    assert keyframes.shape_key_path("eyeBlink_L") not in paths
+    assert keyframes.shape_key_path("jawOpen") in paths and keyframes.shape_key_path("mouthSmile_L") in paths
+    assert len(obj.data.shape_keys.animation_data.drivers) == 1          # the driver untouched
+    assert "eyeBlink_L" in bake.driven_warning(obj, out["skipped_driven"])[0]
+
+
+def test_take_with_nothing_solved_creates_no_action():
+    from solver.errors import FacecapError
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Empty")
+    before = set(bpy.data.actions.keys())
+    with pytest.raises(FacecapError, match="nothing to bake"):
+        bake.bake_result(scene, obj, names, _take_result(n=4, lost=range(4)), "empty")
+    assert set(bpy.data.actions.keys()) == before
