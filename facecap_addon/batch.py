@@ -27,9 +27,11 @@ tracks. ``--camera``, ``--aam``, ``--prior`` and ``--landmarks`` pass through to
 every capture setting has a flag (the same table as ``python -m solver solve``: ``--detector``,
 ``--jaw-mode``, ``--prior-scale``, … see ``--help``); each take runs through the one capture session
 (:class:`solver.session.CaptureSession`). Progress goes to stdout as ``facecap: …`` lines; bad input ends with one
-``facecap batch: error: …`` line on stderr and exit code 2 — checked before any work where it can
-be: the output path (writable, not an input), the .blend, landmark files against their videos (size,
-length, rate). Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
+``facecap batch: error: …`` line on stderr and exit code 2 — checked before the first take: the
+.blend, every take's video, name and landmark file (against its video: size, length, rate), and every
+file the run will write (:func:`plan_outputs`: the .blend, each take's quality report and
+``--export-llf`` CSV — writable, not an input, not each other, inside their folders). The reports
+and exports are staged and renamed into place after the .blend is saved; a failure leaves none. Warnings (frames rejected, a take with no face: nothing baked) are ``facecap batch:
 warning: …`` lines. The output .blend is written to a temporary file beside it and renamed into
 place; Ctrl-C or SIGTERM leave no temporary file and the old output intact (exit 130 / 143).
 """
@@ -108,8 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "made when no --blend is given, always takes them)")
     ap.add_argument("--no-clips", action="store_true", help="do not add the videos as Movie Clips")
     ap.add_argument("--no-quality", action="store_true",
-                    help="do not write the per-frame quality report of each take (<Action>.quality.csv and "
-                         ".png beside the output .blend)")
+                    help="do not write the per-frame quality report of each take (<take>.quality.csv and "
+                         ".png beside the output .blend; <take>_<rig>.quality.* with several rigs)")
     ap.add_argument("--apply-to", nargs="+", default=[], metavar="OBJ",
                     help="also retarget each take (as solved on the first rig) onto these meshes "
                          "through their shape mappings, without solving them")

@@ -354,21 +354,27 @@ def read_obj(path: str | os.PathLike, with_faces: bool = True):
 
 
 def _obj_vertices(path: Path, vert_lines: list[str], vert_numbers: list[int]) -> np.ndarray:
-    """(V, 3) float64 of the ``v`` lines' first three numbers; the others checked to be numbers."""
+    """(V, 3) float64 of the ``v`` lines' first three numbers; the others checked to be numbers.
+    Every token is parsed in one NumPy call (a per-line list of lists is several times slower on
+    a 26k-vertex rig); the first three of each line are then picked by their offsets."""
     rows = [ln.split() for ln in vert_lines]
-    for row, number in zip(rows, vert_numbers):
-        if len(row) not in OBJ_VERTEX_TOKENS:
-            raise InputFileError(f"{path}: line {number}: a 'v' line needs x y z (optionally w, or a "
-                                 f"colour r g b), found {len(row)} values")
+    counts = np.fromiter(map(len, rows), np.int64, len(rows))
+    bad = np.flatnonzero(~np.isin(counts, OBJ_VERTEX_TOKENS))
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(f"{path}: line {vert_numbers[k]}: a 'v' line needs x y z (optionally w, or a "
+                             f"colour r g b), found {counts[k]} values")
     try:
-        verts = np.array([row[:3] for row in rows], dtype=np.float64)
-        extra = [row[3:] for row in rows if len(row) > 3]
-        if extra:
-            np.array([v for e in extra for v in e], dtype=np.float64)
+        flat = np.array(" ".join(vert_lines).split(), dtype=np.float64)
     except ValueError:
         number = next(n for row, n in zip(rows, vert_numbers) if not _all_numbers(row))
         raise InputFileError(f"{path}: line {number}: a 'v' line holds something that is not a "
                              "number") from None
+    if (counts == 3).all():
+        verts = flat.reshape(-1, 3)
+    else:
+        starts = np.cumsum(counts) - counts
+        verts = flat[starts[:, None] + np.arange(3)]
     bad = np.flatnonzero(~np.isfinite(verts).all(axis=1))
     if bad.size:
         raise InputFileError(f"{path}: line {vert_numbers[bad[0]]}: a vertex coordinate is not finite "

@@ -98,14 +98,37 @@ def default_path(context, name: str) -> str:
     raise FacecapError(f"save the .blend first (or choose a file path) so FaceCap knows where to write {name}")
 
 
+def scene_inputs() -> list[str]:
+    """Every file the open .blend reads: itself, its movie clips, images, sounds and libraries
+    (an operator's output may replace none of them, e.g. a CSV over the clip's video)."""
+    paths = [bpy.data.filepath]
+    for coll in (bpy.data.movieclips, bpy.data.images, bpy.data.sounds, bpy.data.libraries):
+        for block in coll:
+            path = getattr(block, "filepath", "")
+            if path:
+                paths.append(bpy.path.abspath(path, library=getattr(block, "library", None)))
+    return [p for p in paths if p]
+
+
+def check_operator_output(path: str, what: str = "file", suffixes=None) -> str:
+    """``path`` checked with the command line's rules (:func:`solver.fileio.check_output_path`:
+    not an input of the scene by any spelling or link, not a folder, not read-only, a folder that
+    accepts a file) before any work."""
+    from solver.fileio import check_output_path
+
+    check_output_path(path, scene_inputs(), what, suffixes)
+    return path
+
+
 def output_path(op, context, chosen: str, name: str) -> str:
     """Where an operator writes its file: its own file path, else the scene's, else beside the
-    saved .blend — decided (and checked writable) before any work starts."""
+    saved .blend — decided (and checked: writable, replacing none of the scene's files) before any
+    work starts."""
     path = abspath(op.filepath) or abspath(chosen) or default_path(context, name)
     folder = Path(path).resolve().parent
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise FacecapError(f"{folder}: the folder does not exist or is not writable: choose another file")
-    return path
+    return check_operator_output(path)
 
 
 def invoke_with_file_browser(op, context, chosen: str) -> set:

@@ -10,7 +10,7 @@ from bpy.props import BoolProperty, StringProperty
 from solver.errors import FacecapError
 
 from .. import livelink_io, rig_io
-from .common import abspath, reports_errors, rig_object, settings
+from .common import abspath, check_operator_output, reports_errors, rig_object, settings
 
 
 def rig_or_reason(context) -> tuple[bpy.types.Object | None, str]:
@@ -119,7 +119,7 @@ class FACECAP_OT_export_livelink(bpy.types.Operator):
         action = take_action(context, obj)
         if not self.filepath:
             raise FacecapError("choose a CSV file to write")
-        path = abspath(self.filepath)
+        path = check_operator_output(abspath(self.filepath), "Live Link export", (".csv",))
         take, mapping = livelink_io.export_livelink_csv(action, path, obj, context.scene)
         text = f"wrote {take.n_frames} rows of '{action.name}' to {path}"
         if mapping.unmapped_targets:

@@ -286,6 +286,6 @@ def plan_outputs(args) -> tuple:
 
     plan = OutputPlan([args.rig, args.landmark_vertices, args.vertex_indices, *args.weights, args.gt_weights,
                        args.gt_meshes, args.gt_rig, args.correspondences, args.gt_landmarks])
-    report = plan.add(args.report, "--report", (".csv",)) if args.report else None
+    report = plan.add(args.report, "--report") if args.report else None
     heatmap = plan.add(args.heatmap, "--heatmap", (".png",)) if args.heatmap else None
     return plan, report, heatmap

@@ -319,3 +319,25 @@ def test_take_with_nothing_solved_creates_no_action():
     with pytest.raises(FacecapError, match="nothing to bake"):
         bake.bake_result(scene, obj, names, _take_result(n=4, lost=range(4)), "empty")
     assert set(bpy.data.actions.keys()) == before
+
+
+def test_export_never_replaces_a_file_the_scene_reads(tmp_path):
+    """Exporting the Live Link CSV over the clip's own video (named .csv here, as a mistyped path
+    might be) or over the saved .blend is refused; the files stay byte-identical (issue 18)."""
+    from facecap_addon import scene_io
+    from tests.addon.test_addon_helpers import make_video
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Face")
+    scene.facecap.rig_object = obj
+    bake.bake_result(scene, obj, names, _take_result(), "solved")
+    video = make_video(tmp_path / "take.mp4", 6)
+    link = tmp_path / "take.csv"
+    link.symlink_to(video)                       # another spelling of the clip's file
+    scene_io.load_clip(str(video), scene)
+    before = video.read_bytes()
+    with pytest.raises(RuntimeError, match="is also an input"):    # the operator's ERROR report
+        bpy.ops.facecap.export_livelink(filepath=str(link))
+    assert video.read_bytes() == before
+    assert bpy.ops.facecap.export_livelink(filepath=str(tmp_path / "ok.csv")) == {"FINISHED"}
