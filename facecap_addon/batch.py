@@ -455,6 +455,9 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
 
 
 def main(argv=None) -> int:
+    from solver.cli import quiet_native_logs
+
+    quiet_native_logs()
     parser = build_parser()
     args = parser.parse_args(_argv(argv))
     try:

@@ -56,14 +56,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Environment settings that keep native libraries' log lines out of a command's output (a user's
+#: own value wins): FFmpeg through OpenCV ("moov atom not found" beside facecap's one error line;
+#: -8 = AV_LOG_QUIET), OpenCV's own warnings, TensorFlow Lite / glog, and MediaPipe's start-up lines
+#: (:data:`solver.landmarks.mediapipe_source.QUIET_ENV`). Read by the libraries when they start, so
+#: they are set before any video is opened.
+QUIET_NATIVE_ENV = {"OPENCV_FFMPEG_LOGLEVEL": "-8", "OPENCV_LOG_LEVEL": "ERROR", "TF_CPP_MIN_LOG_LEVEL": "2",
+                    "GLOG_minloglevel": "2", "FACECAP_QUIET_NATIVE": "1"}
+
+
+def quiet_native_logs() -> None:
+    """Silence native libraries' log lines for this process (the command line and the batch)."""
+    import os
+
+    for key, value in QUIET_NATIVE_ENV.items():
+        os.environ.setdefault(key, value)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; errors are one line on stderr (exit 2), :class:`FacecapWarning` one
     ``warning: …`` line each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
     intact) with exit 130 / 143."""
+    quiet_native_logs()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:   # --help (0) or a bad flag (2, its one error line printed)
+    except SystemExit as exc:   # a bad flag: its one error line is printed; --help exits as usual
+        if exc.code in (0, None):
+            raise
         return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()

@@ -22,6 +22,7 @@ matplotlib/jax/opencv-contrib/sounddevice that mediapipe's metadata lists.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.machinery
 import importlib.util
@@ -119,6 +120,40 @@ def find_task_model(model_path: str | os.PathLike | None = None) -> Path:
         "the file); or install mediapipe==0.10.21 on Python ≤ 3.12 (models built in)")
 
 
+#: Set to "1" by the command line and the batch (:func:`solver.cli.quiet_native_logs`): MediaPipe's
+#: C++ start-up lines (TFLite's "Created TensorFlow Lite XNNPACK delegate", absl's "All log messages
+#: before absl::InitializeLog()…", "Feedback manager requires a model…") are not written around a
+#: command's own output. absl has no switch for them before it is initialised, so stderr's file
+#: descriptor is pointed at /dev/null while the landmarker is made and runs its first frames
+#: (TFLite's "XNNPACK delegate" line, written by a graph thread just after creation, can escape).
+QUIET_ENV = "FACECAP_QUIET_NATIVE"
+_QUIET_FRAMES = 3
+
+
+@contextlib.contextmanager
+def native_stderr_quiet():
+    """File descriptor 2 → /dev/null inside the block when :data:`QUIET_ENV` is "1" (main thread only)."""
+    import threading
+
+    if os.environ.get(QUIET_ENV) != "1" or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    try:
+        os.dup2(null, 2)
+        os.close(null)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 class LegacyFaceMesh:
     """mediapipe ≤ 0.10.21 ``solutions.face_mesh.FaceMesh`` (refine_landmarks: 478 points)."""
 
@@ -129,14 +164,18 @@ class LegacyFaceMesh:
         _import("mediapipe.python", ("mediapipe",))
         face_mesh = _import("mediapipe.python.solutions.face_mesh",
                             ("mediapipe", "mediapipe.python.solutions"))
-        self._mesh = face_mesh.FaceMesh(static_image_mode=static, max_num_faces=max_faces,
-                                        refine_landmarks=True,
-                                        min_detection_confidence=min_detection_confidence,
-                                        min_tracking_confidence=min_tracking_confidence)
+        with native_stderr_quiet():
+            self._mesh = face_mesh.FaceMesh(static_image_mode=static, max_num_faces=max_faces,
+                                            refine_landmarks=True,
+                                            min_detection_confidence=min_detection_confidence,
+                                            min_tracking_confidence=min_tracking_confidence)
+        self._calls = 0
 
     def detect(self, rgb: np.ndarray) -> list[np.ndarray]:
         """Every face found: (478, 2) normalised image coordinates."""
-        res = self._mesh.process(rgb)
+        self._calls += 1
+        with native_stderr_quiet() if self._calls <= _QUIET_FRAMES else contextlib.nullcontext():
+            res = self._mesh.process(rgb)
         return [np.array([(q.x, q.y) for q in f.landmark]) for f in (res.multi_face_landmarks or [])]
 
     def close(self) -> None:
@@ -165,18 +204,23 @@ class TasksFaceLandmarker:
             min_face_presence_confidence=min_tracking_confidence,
             min_tracking_confidence=min_tracking_confidence)
         self.model_path_ = model
-        self._landmarker = lib.FaceLandmarker.create_from_options(options)
+        with native_stderr_quiet():
+            self._landmarker = lib.FaceLandmarker.create_from_options(options)
         self._ms = 0
+        self._calls = 0
 
     def detect(self, rgb: np.ndarray) -> list[np.ndarray]:
         """Every face found: (478, 2) normalised image coordinates."""
         image = self._image.Image(image_format=self._image.ImageFormat.SRGB,
                                   data=np.ascontiguousarray(rgb))
-        if self.static:
-            res = self._landmarker.detect(image)
-        else:
-            self._ms += FRAME_MS
-            res = self._landmarker.detect_for_video(image, self._ms)
+        self._calls += 1
+        quiet = native_stderr_quiet() if self._calls <= _QUIET_FRAMES else contextlib.nullcontext()
+        with quiet:   # the native start-up lines come with the first inferences
+            if self.static:
+                res = self._landmarker.detect(image)
+            else:
+                self._ms += FRAME_MS
+                res = self._landmarker.detect_for_video(image, self._ms)
         return [np.array([(q.x, q.y) for q in face]) for face in (res.face_landmarks or [])]
 
     def close(self) -> None:

@@ -52,7 +52,11 @@ def case(tmp_path_factory):
 
 
 def _solver(*argv, cwd=None):
+    from solver.cli import QUIET_NATIVE_ENV
+
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    for key in QUIET_NATIVE_ENV:       # as a user's shell: the command must quiet the libraries itself
+        env.pop(key, None)
     return subprocess.run([sys.executable, "-m", "solver", *map(str, argv)], capture_output=True, text=True,
                           env=env, cwd=cwd or ROOT, timeout=300)
 
@@ -119,3 +123,34 @@ def test_hostile_command_is_one_error_line_and_changes_nothing(case, name):
     assert not list(case.rglob(".facecap-stage.*")) and not (case / "newdir").exists()
     assert seconds < 120, name   # generous: refused up front, never after the work (printed below)
     print(f"{name}: {seconds:.1f} s")
+
+
+# ------------------------------------------------------------------ native noise
+NATIVE_NOISE = ("moov atom", "[mov,mp4", "XNNPACK", "absl::InitializeLog", "W0000", "I0000", "Feedback manager",
+                "[ WARN:", "OpenCV(")
+
+
+def test_damaged_video_is_one_line_without_ffmpeg_noise(tmp_path):
+    """FFmpeg's own 'moov atom not found' line (written by the library, not Python) is silenced:
+    the user sees facecap's one error line only."""
+    video = tmp_path / "cut.mp4"
+    video.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes(4000))     # an MP4 header, no moov atom
+    r = _solver("landmarks", "--video", video, "--out", tmp_path / "l.csv")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert not any(n in r.stderr for n in NATIVE_NOISE), r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mp4"]
+
+
+@pytest.mark.slow
+def test_mediapipe_start_up_lines_are_silenced(tmp_path):
+    """MediaPipe's C++ start-up lines of its first inferences (absl's warnings) do not reach a
+    command's stderr. (TFLite's one "Created … XNNPACK delegate" line comes from a graph thread
+    just after the landmarker is made and can still slip through: not asserted.)"""
+    pytest.importorskip("mediapipe")
+    from tests.conftest import shared_path
+
+    video = shared_path("videos", "single_face.mp4")
+    r = _solver("landmarks", "--video", video, "--max-frames", "4", "--out", tmp_path / "l.csv")
+    assert r.returncode == 0, r.stderr
+    assert not any(n in r.stderr for n in NATIVE_NOISE if n != "XNNPACK"), r.stderr
