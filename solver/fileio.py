@@ -241,7 +241,7 @@ def atomic_save_npz(path, fsync: bool = False, **arrays) -> None:
 
 
 def check_output_path(path, inputs: Iterable = (), what: str = "--out",
-                      suffixes: Iterable[str] | None = None) -> Path:
+                      suffixes: Iterable[str] | None = None, probe: bool = True) -> Path:
     """Check an output path before the work starts; returns it as a :class:`~pathlib.Path`.
 
     Refused, each with a message saying how to fix it: a suffix not in ``suffixes``; an existing
@@ -249,7 +249,8 @@ def check_output_path(path, inputs: Iterable = (), what: str = "--out",
     with ``os.path.samefile`` where both exist, so links and other spellings are caught, else by
     resolved path, so two outputs of one command cannot collide either); a
     folder that cannot be made or does not accept a new file (a probe file is written, flushed to
-    disk and removed, so read-only and full file systems are found now, not after the solve).
+    disk and removed, so read-only and full file systems are found now, not after the solve;
+    ``probe=False`` skips that for a folder already probed).
     """
     text = os.fspath(path)
     path = Path(path)
@@ -281,7 +282,8 @@ def check_output_path(path, inputs: Iterable = (), what: str = "--out",
         folder = folder.parent
     if not folder.is_dir():
         raise OutputFileError(f"{label}: {folder} is a file, not a folder")
-    _probe_folder(folder, label)
+    if probe:
+        _probe_folder(folder, label)
     return path
 
 
@@ -334,6 +336,7 @@ class OutputPlan:
         self._what: dict[Path, str] = {}
         self._stages: dict[Path, Path] = {}     # target folder → its staging folder
         self._made: list[Path] = []             # folders the plan created (removed if left empty)
+        self._probed: set[Path] = set()
         self.written: list[Path] = []
 
     def add(self, path, what: str = "--out", suffixes: Iterable[str] | None = None,
@@ -345,7 +348,10 @@ class OutputPlan:
             if full != root and root not in full.parents:
                 raise OutputFileError(f"{what} {path}: lies outside the output folder {within}; use a "
                                       "plain name (no '..' or absolute path)")
-        checked = check_output_path(path, [*self.inputs, *self.outputs], what, suffixes)
+        folder = Path(os.path.abspath(path)).parent
+        checked = check_output_path(path, [*self.inputs, *self.outputs], what, suffixes,
+                                    probe=folder not in self._probed)
+        self._probed.add(folder)        # one probe write per folder (an OBJ set has dozens of files)
         target = Path(os.path.abspath(checked))
         self.outputs.append(target)
         self._what[target] = what
