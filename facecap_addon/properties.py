@@ -58,6 +58,8 @@ def option_property(opt):
         limits["min"] = opt.minimum if kind is float else int(opt.minimum)
     if opt.soft_maximum is not None:
         limits["soft_max"] = opt.soft_maximum if kind is float else int(opt.soft_maximum)
+    if opt.maximum is not None:       # the same hard limit the command line checks (solver.options)
+        limits["max"] = opt.maximum if kind is float else int(opt.maximum)
     if kind is int:
         return IntProperty(default=value, **limits, **common)
     value = opt.none_value if value is None else value
