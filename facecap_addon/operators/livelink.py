@@ -13,7 +13,7 @@ from solver.retarget.livelink import LLF_FPS
 
 from .. import livelink_io, rig_io
 from ..compat import path_options
-from .common import abspath, reports_errors, rig_object, settings
+from .common import abspath, check_operator_output, reports_errors, rig_object, settings
 
 
 def rig_or_reason(context) -> tuple[bpy.types.Object | None, str]:
@@ -139,7 +139,7 @@ class FACECAP_OT_export_livelink(ExportHelper, bpy.types.Operator):
         action = take_action(context, obj)
         if not self.filepath:
             raise FacecapError("choose a CSV file to write")
-        path = abspath(self.filepath)
+        path = check_operator_output(abspath(self.filepath), "Live Link export", (".csv",))
         fps = self.fps()
         take, mapping = livelink_io.export_livelink_csv(action, path, obj, context.scene, fps=fps)
         rate = "one row per key" if fps is None else f"{fps:g} rows/s"

@@ -34,7 +34,7 @@ LEVELS = {
     "GLOG_minloglevel": "2",          # glog: errors only
     "TF_CPP_MIN_LOG_LEVEL": "2",      # TensorFlow / TFLite builds that read it: errors only
     "OPENCV_LOG_LEVEL": "ERROR",
-    "OPENCV_FFMPEG_LOGLEVEL": "16",   # AV_LOG_ERROR
+    "OPENCV_FFMPEG_LOGLEVEL": "-8",   # AV_LOG_QUIET: "moov atom not found" & co.; facecap says what is wrong
 }
 #: Lines of native noise: absl/glog info and warning lines, TFLite's INFO lines, absl's notice
 #: that it logs to stderr before InitializeLog.

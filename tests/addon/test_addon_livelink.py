@@ -314,3 +314,56 @@ def test_export_writes_60_rows_per_second_at_true_times_unless_told(tmp_path):
     back = read_livelink_csv(path)
     np.testing.assert_allclose(back.times - back.times[0], result.times, atol=1e-4)
     np.testing.assert_allclose(back.weights[:, back.names.index("JawOpen")], result.weights[:, 0], atol=1e-6)
+
+
+def test_driven_shape_key_is_reported_and_skipped_when_baking():
+    """A driver sets eyeBlink_L: a keyframe on it would have no effect, so it is not keyed, it is
+    listed, and its driver is left alone (issue 18)."""
+    from facecap_addon import compat
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Driven")
+    fc = obj.data.shape_keys.key_blocks["eyeBlink_L"].driver_add("value")
+    fc.driver.expression = "0.5"
+    out = bake.bake_result(scene, obj, names, _take_result(), "driven")
+    paths = {c.data_path for c in compat.iter_fcurves(out["action"])}
+    assert out["skipped_driven"] == ["eyeBlink_L"]
+    assert keyframes.shape_key_path("eyeBlink_L") not in paths
+    assert keyframes.shape_key_path("jawOpen") in paths and keyframes.shape_key_path("mouthSmile_L") in paths
+    assert len(obj.data.shape_keys.animation_data.drivers) == 1          # the driver untouched
+    assert "eyeBlink_L" in bake.driven_warning(obj, out["skipped_driven"])[0]
+
+
+def test_take_with_nothing_solved_creates_no_action():
+    from solver.errors import FacecapError
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Empty")
+    before = set(bpy.data.actions.keys())
+    with pytest.raises(FacecapError, match="nothing to bake"):
+        bake.bake_result(scene, obj, names, _take_result(n=4, lost=range(4)), "empty")
+    assert set(bpy.data.actions.keys()) == before
+
+
+def test_export_never_replaces_a_file_the_scene_reads(tmp_path):
+    """Exporting the Live Link CSV over the clip's own video (named .csv here, as a mistyped path
+    might be) or over the saved .blend is refused; the files stay byte-identical (issue 18)."""
+    from facecap_addon import scene_io
+    from tests.addon.test_addon_helpers import make_video
+
+    scene = _scene(24)
+    names = ["jawOpen", "eyeBlink_L", "mouthSmile_L"]
+    obj = _small_rig(names, "Face")
+    scene.facecap.rig_object = obj
+    bake.bake_result(scene, obj, names, _take_result(), "solved")
+    video = make_video(tmp_path / "take.mp4", 6)
+    link = tmp_path / "take.csv"
+    link.symlink_to(video)                       # another spelling of the clip's file
+    scene_io.load_clip(str(video), scene)
+    before = video.read_bytes()
+    with pytest.raises(RuntimeError, match="is also an input"):    # the operator's ERROR report
+        bpy.ops.facecap.export_livelink(filepath=str(link))
+    assert video.read_bytes() == before
+    assert bpy.ops.facecap.export_livelink(filepath=str(tmp_path / "ok.csv")) == {"FINISHED"}
