@@ -11,6 +11,7 @@ import numpy as np
 
 from .errors import FacecapError
 from .geometry.camera import Camera
+from .retarget.livelink import LLF_FPS
 from .rig import Rig
 from .settings import CaptureSettings
 
@@ -23,6 +24,23 @@ def _nan(shape) -> np.ndarray:
 class TakeResult:
     """Per-frame output of one take as plain arrays (NaN weights/pose on lost frames).
 
+    Parameters
+    ----------
+    names : list of str
+        The rig's shape names, the columns of ``weights``.
+    frames, times : ndarray, shape (T,)
+        Video frame indices and seconds.
+    weights : ndarray, shape (T, N)
+        Solved weights (NaN on lost frames).
+    lost, recovered : ndarray of bool, shape (T,)
+        No face / first frame after one.
+    rvecs, tvecs, quaternions : ndarray
+        Head pose per frame (see below).
+    reprojection_error_px, reprojection_max_px, prior_energy, prior_log_density, landmark_confidence : ndarray, shape (T,)
+        Quality per frame (see below).
+
+    Notes
+    -----
     ``frames`` (T,) video frame indices, ``times`` (T,) seconds, ``weights`` (T, N) in ``names``
     order, ``lost``/``recovered`` (T,) bool, ``rvecs``/``tvecs`` (T, 3) OpenCV camera-from-rig pose
     (rig units), ``quaternions`` (T, 4) wxyz; quality per frame: ``reprojection_error_px`` (mean)
@@ -33,7 +51,10 @@ class TakeResult:
     calibration (:class:`~solver.actor.calibration.ActorFitReport`; None without). ``rejected`` (T,) marks frames whose landmarks could not be a face
     (:mod:`solver.landmarks.screening`; they count as lost, ``reject_reasons`` maps their frame index to
     why); ``warnings`` are one-line messages for the user (frames rejected, nothing solved, a
-    poor fit) that the CLI and the batch print on stderr.
+    poor fit) that the CLI and the batch print on stderr. ``gaze`` (T, 2, 2) each eye's yaw and
+    pitch in the head's frame, radians (row 0 the performer's right eye; NaN where unknown; None
+    when the take was solved without gaze; :mod:`solver.tracking.gaze`), ``gaze_offset`` (2, 2)
+    the per-performer calibration subtracted.
     """
 
     names: list[str]
@@ -61,6 +82,8 @@ class TakeResult:
     warnings: list[str] = field(default_factory=list)
     actor_rig: Rig | None = field(default=None, repr=False)
     actor_report: object | None = field(default=None, repr=False)
+    gaze: np.ndarray | None = None
+    gaze_offset: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:
@@ -116,14 +139,24 @@ class TakeResult:
 
         write_weights_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(), self.frames)
 
-    def write_livelink_csv(self, path, lost: str = "hold"):
+    def write_livelink_csv(self, path, lost: str = "hold", fps: float | None = LLF_FPS):
         """Write a true Live Link Face CSV (the app's 63 columns; ``solver.retarget.livelink.write_livelink_csv``:
-        shapes mapped to ARKit, head pose in the app's signs, lost frames as ``lost`` says);
+        shapes mapped to ARKit, head pose in the app's signs, lost frames as ``lost`` says, rows
+        resampled to ``fps`` per second, 60 by default; ``None`` keeps the video's frames);
         returns the name mapping used (its ``unmapped_targets`` are written as 0)."""
         from .retarget.livelink import write_livelink_csv
 
         return write_livelink_csv(path, self.names, self.weights, self._times_from_zero(), self.head_ypr(),
-                                  head_convention="facecap", lost=lost)
+                                  eye_ypr=self.livelink_eye_ypr(), head_convention="facecap", lost=lost,
+                                  fps=fps)
+
+    def livelink_eye_ypr(self) -> np.ndarray | None:
+        """(T, 6) Live Link Face eye angles from :attr:`gaze` (None without gaze: written as 0)."""
+        if self.gaze is None:
+            return None
+        from .tracking.gaze import livelink_eye_ypr
+
+        return livelink_eye_ypr(self.gaze)
 
     def flagged_frames(self) -> np.ndarray:
         """Positions of solved frames whose reprojection error or pose jump is above the quality
@@ -144,10 +177,11 @@ class TakeResult:
                                     f"{self.n_frames} frames, {self.n_lost} lost"))
         return out
 
-    def write(self, path, format: str = "rig"):
-        """Write the weights as ``"rig"`` (:meth:`write_weights_csv`) or ``"llf"`` (:meth:`write_livelink_csv`)."""
+    def write(self, path, format: str = "rig", llf_fps: float | None = LLF_FPS):
+        """Write the weights as ``"rig"`` (:meth:`write_weights_csv`) or ``"llf"`` (:meth:`write_livelink_csv`
+        at ``llf_fps`` rows per second)."""
         if format == "llf":
-            return self.write_livelink_csv(path)
+            return self.write_livelink_csv(path, fps=llf_fps)
         if format != "rig":
             raise FacecapError(f"unknown weights format {format!r}: choose 'rig' or 'llf'")
         return self.write_weights_csv(path)

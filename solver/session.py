@@ -85,9 +85,12 @@ class CaptureSession:
         With ``settings.actor_calibration`` "take" the landmarks of every frame are gathered first
         (detected, for a video), the actor is fitted on them and the take is solved with it; with
         "online" the actor is learnt during the first ``actor_seconds`` and those frames are
-        solved again with it. The actor rig ends up in ``TakeResult.actor_rig``.
+        solved again with it. The actor rig ends up in ``TakeResult.actor_rig``. With
+        ``settings.frame_start``/``frame_end`` only those video frames are read and solved (at
+        their true times), by every entry point alike.
         """
         settings = self.settings_for(take)
+        take = take.restricted(settings.frame_start, settings.frame_end)
         screened = self._screened(take)
         if settings.smoothing == "fixed-interval" and (settings.smooth_landmarks or settings.smooth_pose):
             # a whole take: gather it, smooth the landmarks both ways (zero lag); the tracker then runs
@@ -111,7 +114,7 @@ class CaptureSession:
             result = yield from self._solve(iter(frames), len(frames), tracker, settings, take.label, chunk)
             result.actor_rig, result.actor_report = (actor, report) if report is not None else (None, None)
             result.warnings += [warning] if warning else []
-            return result
+            return self._gaze(result, take, settings)
         if settings.actor_calibration == "online":
             from .actor.calibration import OnlineActorCalibration
 
@@ -119,7 +122,22 @@ class CaptureSession:
                                              calibration_seconds=settings.actor_seconds)
         else:
             tracker = self._tracker(self.rig, settings)
-        return (yield from self._solve(screened, take.total, tracker, settings, take.label, chunk))
+        result = yield from self._solve(screened, take.total, tracker, settings, take.label, chunk)
+        return self._gaze(result, take, settings)
+
+    def _gaze(self, result: TakeResult, take: TakeSource, settings: CaptureSettings) -> TakeResult:
+        """With ``settings.gaze``: the take's gaze and eyeLook shapes from its iris centres
+        (:func:`solver.tracking.gaze.apply_gaze`; its time counts as solve time)."""
+        if not settings.gaze:
+            return result
+        from .tracking.gaze import apply_gaze
+
+        t0 = _time.perf_counter()
+        warning = apply_gaze(result, take.eyes, result.actor_rig or self.rig, take.lens_frames)
+        result.solve_seconds += _time.perf_counter() - t0
+        if warning and take.eyes is not None:   # a take with no eye data at all says nothing
+            result.warnings.append(warning)
+        return result
 
     def _screened(self, take: TakeSource) -> Iterator[tuple[int, float, "np.ndarray | None", str | None]]:
         """The take's frames with the reason each is rejected (None: kept; :mod:`solver.landmarks.screening`)."""
@@ -172,6 +190,12 @@ class CaptureSession:
             if (i + 1) % chunk == 0:
                 yield Progress(i + 1, max(total, i + 1), f"frame {frame}")
         if not inputs:
+            if settings.frame_start is not None or settings.frame_end is not None:
+                from .take import describe_range
+
+                raise FacecapError(f"{label}: no frame of the take is in the frame range "
+                                   f"{describe_range(settings.frame_start, settings.frame_end)}; choose frames "
+                                   "the take has (counted from 0, as in the landmark file's frame column)")
             raise InputFileError(f"{label}: the take has no frames to solve (empty video or landmark file)")
         if online and not resolved and tracker.finish():
             results[:tracker.n_buffered_] = tracker.resolve_buffer()

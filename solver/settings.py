@@ -14,6 +14,7 @@ table, :data:`solver.options.OPTIONS`, so a field added here appears everywhere 
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from .errors import FacecapError
@@ -79,7 +80,7 @@ class TrackerSettings:
         frame's shape fast expressions look like outliers too, and it did not lower the 3D error
         (σ = 2 px, 2 % outliers of 10 px).
     min_inlier_fraction : float, default 0.75
-        ``reject_outliers`` acts only when at least this fraction of landmarks are inliers.
+        Outlier rejection acts only when at least this fraction of landmarks are inliers.
     joint_refine : bool, default True
         Refine pose and weights together by Gauss–Newton after PnP: removes the one-frame lag of a
         PnP against the previous frame's shape.
@@ -88,8 +89,8 @@ class TrackerSettings:
     fit_iterations : int, default 6
         Cap on Gauss–Newton iterations per fit.
     fit_tol : float, default 1e-4
-        The fit stops when its next step would change no weight by more than this (makes the
-        weights a continuous function of the landmarks; see ``solver.fitting.fit._gauss_newton``).
+        The fit stops when its next step would change no weight by more than this (the weights
+        then change smoothly with the landmarks). See ``solver.fitting.fit._gauss_newton``.
     damping : float, default 1e-6
         Levenberg damping added to the Gauss–Newton normal matrix.
     prior_scale : float, default 1.0
@@ -177,10 +178,11 @@ class CaptureSettings(TrackerSettings):
     prior_lambda : float or None, default None
         The prior term's weight λ (empty: the method's default). See :data:`solver.prior.terms.DEFAULTS`.
     actor_calibration : {"off", "online", "take"}, default "off"
-        Learn the performer's face from the take before trusting its expressions: "online" adapts
-        during the first ``actor_seconds`` and then holds the actor fixed (those first frames are
-        solved again with it), "take" fits the actor on the whole take's landmarks and then solves
-        (:func:`solver.actor.calibration.fit_actor_from_landmarks`; ``benchmarks/bench_actor.py``).
+        Learn the performer's face from the take before trusting its expressions: "online" learns it
+        during the take's first seconds and then holds it (those first frames are solved again with
+        it), "take" learns it from the whole take's landmarks and then solves. Online calibrates on
+        the first ``actor_seconds``; see :func:`solver.actor.calibration.fit_actor_from_landmarks`
+        and ``benchmarks/bench_actor.py``.
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
@@ -196,6 +198,17 @@ class CaptureSettings(TrackerSettings):
         eye aspect ratio's dip on single_face.mp4 from 0.11 to 0.24); 3e8 keeps the dip at the same
         frame (0.137) with less frame-to-frame jitter than the causal filter (mean |2nd difference|
         0.167 vs 0.174 px).
+    frame_start : int or None, default None
+        First video frame to solve, counted from 0 as in the ``frame`` column of landmark and
+        weights files (not given, or −1 in Blender: the take's first). The solved frames keep their
+        true times, so their keys land where the whole take's would.
+    frame_end : int or None, default None
+        Last video frame to solve, inclusive, counted from 0 (not given, or −1 in Blender: the
+        take's last).
+    gaze : bool, default True
+        Solve where the eyes look from the iris centres (MediaPipe's iris points, or the pupil
+        located in the image for dlib), write the eight eyeLook shapes and the Live Link eye angles
+        from it; off: the eyeLook shapes come from the 68 eye points.
     """
 
     jaw_mode: str = "contour"
@@ -206,6 +219,9 @@ class CaptureSettings(TrackerSettings):
     actor_seconds: float = 5.0
     smoothing: str = "fixed-interval"
     smoother_process_noise: float = 3e8
+    frame_start: int | None = None
+    frame_end: int | None = None
+    gaze: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -222,3 +238,11 @@ class CaptureSettings(TrackerSettings):
             raise FacecapError(f"prior method must be one of {PRIOR_METHODS}, got {self.prior_method!r}")
         if self.prior_lambda is not None and not self.prior_lambda > 0:
             raise FacecapError(f"the prior weight λ must be a positive number, got {self.prior_lambda}")
+        for name in ("frame_start", "frame_end"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, numbers.Integral) and value >= 0):
+                raise FacecapError(f"{name.replace('_', ' ')} must be a video frame number ≥ 0 "
+                                   f"(counted from 0), got {value!r}")
+        if self.frame_start is not None and self.frame_end is not None and self.frame_end < self.frame_start:
+            raise FacecapError(f"empty frame range: the last frame ({self.frame_end}) comes before the "
+                               f"first ({self.frame_start})")

@@ -65,14 +65,12 @@ def abspath(path: str) -> str:
 
 
 def rig_object(context) -> bpy.types.Object:
-    obj = settings(context).rig_object
-    if obj is None:
-        act = context.active_object
-        if act is not None and act.type == "MESH":
-            obj = act
-    if obj is None:
-        raise RigError("no face rig chosen: pick a mesh with shape keys in FaceCap ▸ Rig")
-    return obj
+    """The face rig: the chosen Face Rig, else the active mesh when it has shape keys; a
+    :class:`RigError` saying what to pick otherwise (never another type of object)."""
+    reason = why_no_rig(context)
+    if reason:
+        raise RigError(reason[0].lower() + reason[1:])
+    return rig_candidate(context)
 
 
 def clip(context) -> bpy.types.MovieClip:
@@ -98,23 +96,49 @@ def default_path(context, name: str) -> str:
     raise FacecapError(f"save the .blend first (or choose a file path) so FaceCap knows where to write {name}")
 
 
+def scene_inputs() -> list[str]:
+    """Every file the open .blend reads: itself, its movie clips, images, sounds and libraries
+    (an operator's output may replace none of them, e.g. a CSV over the clip's video)."""
+    paths = [bpy.data.filepath]
+    for coll in (bpy.data.movieclips, bpy.data.images, bpy.data.sounds, bpy.data.libraries):
+        for block in coll:
+            path = getattr(block, "filepath", "")
+            if path:
+                paths.append(bpy.path.abspath(path, library=getattr(block, "library", None)))
+    return [p for p in paths if p]
+
+
+def check_operator_output(path: str, what: str = "file", suffixes=None) -> str:
+    """``path`` checked with the command line's rules (:func:`solver.fileio.check_output_path`:
+    not an input of the scene by any spelling or link, not a folder, not read-only, a folder that
+    accepts a file) before any work."""
+    from solver.fileio import check_output_path
+
+    check_output_path(path, scene_inputs(), what, suffixes)
+    return path
+
+
 def output_path(op, context, chosen: str, name: str) -> str:
     """Where an operator writes its file: its own file path, else the scene's, else beside the
-    saved .blend — decided (and checked writable) before any work starts."""
+    saved .blend — decided (and checked: writable, replacing none of the scene's files) before any
+    work starts."""
     path = abspath(op.filepath) or abspath(chosen) or default_path(context, name)
     folder = Path(path).resolve().parent
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise FacecapError(f"{folder}: the folder does not exist or is not writable: choose another file")
-    return path
+    return check_operator_output(path)
 
 
-def invoke_with_file_browser(op, context, chosen: str) -> set:
-    """``invoke`` of an operator that writes a file: ask where when it has nowhere to go yet
-    (no path chosen and an unsaved .blend), else run at once."""
+def invoke_with_file_browser(op, context, chosen: str, name: str) -> set:
+    """``invoke`` of an operator (an ``ExportHelper``) that writes a file: ask where, in the file
+    browser offering ``name``, when it has nowhere to go yet (no path chosen and an unsaved .blend),
+    else run at once."""
+    from bpy_extras.io_utils import ExportHelper
+
     if abspath(op.filepath) or abspath(chosen) or bpy.data.filepath:
         return op.execute(context)
-    context.window_manager.fileselect_add(op)
-    return {"RUNNING_MODAL"}
+    op.filepath = name
+    return ExportHelper.invoke(op, context, None)
 
 
 # ======================================================================== step jobs
@@ -238,21 +262,30 @@ def why_no_clip(context) -> str:
     return "" if found is not None else "Load a video first: FaceCap ▸ Video ▸ Load Video"
 
 
-def _rig_candidate(context):
+def rig_candidate(context):
+    """The chosen Face Rig (whatever it is), else the active object if it is a rig: only a mesh
+    with shape keys is taken unasked (not the default Cube)."""
+    from .. import rig_io
+
     obj = settings(context).rig_object
-    if obj is None and context.active_object is not None and context.active_object.type == "MESH":
+    if obj is None and rig_io.shape_key_names(context.active_object):
         obj = context.active_object
     return obj
 
 
-def why_no_rig(context, shape_keys: bool = True) -> str:
+def why_no_rig(context) -> str:
+    """"" when there is a face rig (a mesh with shape keys), else what to pick."""
     from .. import rig_io
 
-    obj = _rig_candidate(context)
+    obj = rig_candidate(context)
     if obj is None:
-        return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (or Import OBJ Set)"
-    if shape_keys and not rig_io.shape_key_names(obj):
-        return f"{obj.name} has no shape keys: add expression shape keys or use Import OBJ Set"
+        return "Pick the face rig first: FaceCap ▸ Rig ▸ Face Rig (a mesh with shape keys), or Import OBJ Set"
+    if obj.type != "MESH":
+        return (f"{obj.name} is not a mesh (its type: {obj.type.lower()}): pick the face rig (a mesh with "
+                "shape keys) in FaceCap ▸ Rig ▸ Face Rig")
+    if not rig_io.shape_key_names(obj):
+        return (f"{obj.name} has no shape keys: pick the face rig (a mesh with expression shape keys) in "
+                "FaceCap ▸ Rig ▸ Face Rig, or Import OBJ Set")
     return ""
 
 
@@ -262,7 +295,7 @@ def why_no_landmark_vertices(context) -> str:
     reason = why_no_rig(context)
     if reason:
         return reason
-    obj = _rig_candidate(context)
+    obj = rig_candidate(context)
     lmv = rig_io.get_landmark_vertices(obj)
     if lmv is None or (lmv < 0).any():
         done = 0 if lmv is None else int((lmv >= 0).sum())
@@ -283,10 +316,6 @@ def poll_all(cls, context, *checks) -> bool:
             cls.poll_message_set(reason)
             return False
     return True
-
-
-def why_no_rig_mesh(context) -> str:
-    return why_no_rig(context, shape_keys=False)
 
 
 def why_no_tracks(context) -> str:

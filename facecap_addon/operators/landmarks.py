@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from solver.landmarks.aam import AAM, select_training_frames
 from solver.errors import FacecapError
@@ -13,6 +14,7 @@ from solver.options import parse_frame_list
 from solver.take import detect_steps
 
 from .. import scene_io
+from ..compat import path_options
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, invoke_with_file_browser, output_path, poll_all, reports_errors, settings, why_busy,
                      why_no_clip, why_no_tracks)
 
@@ -36,10 +38,12 @@ class FACECAP_OT_detect_landmarks(StepOperator, bpy.types.Operator):
         movie = clip(context)
         checked_reader(movie)
         aam = load_aam(abspath(s.aam_path)) if self.use_aam else None
-        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam)
+        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam, eyes=bool(getattr(s, "gaze", True)))
 
         def finish(track):
             scene_io.write_landmark_tracks(movie, track.frames, track.points)
+            if track.eyes is not None:      # the iris centres, for the solve's gaze
+                scene_io.write_iris_tracks(movie, track.frames, track.eyes)
             scene_io.store_track_times(movie, track.times)
             frames = track.frames
             lost = int(track.lost.sum())
@@ -47,20 +51,22 @@ class FACECAP_OT_detect_landmarks(StepOperator, bpy.types.Operator):
         return StepJob(gen, finish, "Detecting landmarks")
 
 
-class FACECAP_OT_train_aam(bpy.types.Operator):
+class FACECAP_OT_train_aam(ExportHelper, bpy.types.Operator):
     """Train an active appearance model from the (corrected) landmark tracks"""
 
     bl_idname = "facecap.train_aam"
     bl_label = "Train AAM"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options={"SKIP_SAVE"},
+    filename_ext = ".npz"
+    filepath: StringProperty(name="Save As", subtype="FILE_PATH", options=path_options({"SKIP_SAVE"}),
                              description="Where to write the AAM .npz (default: the AAM path, or beside "
                                          "the .blend)")
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     def invoke(self, context, event):
-        return invoke_with_file_browser(self, context, settings(context).aam_path)
+        return invoke_with_file_browser(self, context, settings(context).aam_path, "facecap_aam.npz")
 
     @classmethod
     def poll(cls, context):
@@ -102,7 +108,7 @@ class FACECAP_OT_train_aam(bpy.types.Operator):
 
 
 
-class FACECAP_OT_load_landmark_file(bpy.types.Operator):
+class FACECAP_OT_load_landmark_file(ImportHelper, bpy.types.Operator):
     """Load 68-point landmarks tracked elsewhere (facecap or OpenFace CSV, iBUG .pts, JSON) into the
     clip's tracks, to correct and solve like detected ones"""
 
@@ -110,17 +116,15 @@ class FACECAP_OT_load_landmark_file(bpy.types.Operator):
     bl_label = "Load Landmark File"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"},
-                             description="The landmark file (frame numbers 0-based, pixels)")
-    filter_glob: StringProperty(default="*.csv;*.pts;*.json", options={"HIDDEN"})
+    filepath: StringProperty(name="File", subtype="FILE_PATH", options=path_options({"SKIP_SAVE"}),
+                             description="The landmark file (frame numbers 0-based, pixels; empty: the "
+                                         "Landmark File chosen before)")
+    filter_glob: StringProperty(default="*.csv;*.pts;*.json", options={"HIDDEN"},
+                                description="Files the file browser lists")
 
     @classmethod
     def poll(cls, context):
         return poll_all(cls, context, why_busy, why_no_clip)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @reports_errors
     def execute(self, context):

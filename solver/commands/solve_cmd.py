@@ -11,7 +11,8 @@ Kalman → PnP → joint pose+weight Gauss–Newton → pose Kalman per frame); 
 (default) writes facecap's layout: ``Timecode, BlendShapeCount``, one column per rig shape, head
 yaw/pitch/roll from the solved pose and a ``frame`` column, frames without a face as empty cells.
 ``--format llf`` writes a true Live Link Face CSV (the app's 63 columns in its order, the rig's
-shapes mapped to ARKit channels, head pose in the app's signs; see
+shapes mapped to ARKit channels, head pose in the app's signs, rows resampled at true times to the
+app's 60 per second, ``--llf-fps`` to choose another rate or ``source``; see
 :func:`solver.retarget.livelink.write_livelink_csv`). Without ``--camera`` the intrinsics are guessed from the image
 size (of the video, or the ``# width=… height=…`` line of the landmark CSV); a camera calibrated at
 another resolution is rescaled to the take's.
@@ -26,13 +27,14 @@ import numpy as np
 
 from ..errors import FacecapError, one_line
 from ..options import add_arguments, given_options, settings_from_args
-from . import add_rig_arguments
+from ..retarget.livelink import add_llf_fps_argument
+from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="solve blendshape weights + head pose from landmarks or a video",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_rig_arguments(p)
+    add_rig_arguments(p, finds_landmarks=True)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="landmark file (solver CSV frame,time,x0,y0,…; OpenFace CSV; .pts; JSON)")
     src.add_argument("--video", help="video file or image folder: detect landmarks first")
@@ -46,13 +48,17 @@ def register(subparsers) -> None:
     p.add_argument("--format", choices=("rig", "llf"), default="rig",
                    help="rig: facecap's layout (the rig's shape names, head yaw/pitch/roll, a frame "
                         "column; default); llf: a true Live Link Face CSV (the app's 63 columns, "
-                        "ARKit names, lost frames hold the last pose)")
+                        "ARKit names, rows at 60 per second, lost frames hold the last pose)")
+    add_llf_fps_argument(p)
     p.add_argument("--no-quality", action="store_true",
                    help="do not write the per-frame quality report (OUT.quality.csv and OUT.quality.png: "
                         "reprojection error, prior energy, lost/recovered frames, pose jumps, flagged frames)")
     p.add_argument("--actor-out", metavar="NPZ",
                    help="with --actor-calibration: also write the performer's actor rig (reuse it with "
                         "--rig ACTOR.npz on the performer's other takes)")
+    p.add_argument("--gaze-lens-frames", metavar="FRAMES",
+                   help="with --gaze: frames (0-based video frame numbers, e.g. '0-20, 95') where the "
+                        "performer looks into the lens; they set the gaze's zero (default: the take's median)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     add_arguments(p)
     p.set_defaults(func=run)
@@ -63,7 +69,7 @@ def _load_rig(args):
 
     from ..validate import check_rig_for_solving
 
-    rig = load_rig(args.rig, args.landmark_vertices)
+    rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
     check_rig_for_solving(rig, args.rig)
     return rig
 
@@ -93,29 +99,49 @@ def _take(args, settings):
     from ..landmarks.io import read_landmarks
     from ..take import TakeSource
 
+    from ..options import parse_frame_list
+
     if args.landmarks:
         track = read_landmarks(args.landmarks)
         if track.smoothed and settings.smooth_landmarks:
             settings = dataclasses.replace(settings, smooth_landmarks=False)
             if not args.quiet:
                 print(f"landmarks: {args.landmarks} is already smoothed ({track.smoothed}): not smoothed again")
-        return TakeSource.from_track(track, args.landmarks), settings
-    return TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam), settings
+        take = TakeSource.from_track(track, args.landmarks)
+    else:
+        take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze)
+    if args.gaze_lens_frames:
+        take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
+    return take, settings
+
+
+def plan_outputs(args, inputs) -> tuple:
+    """The run's :class:`~solver.fileio.OutputPlan`: ``--out``, its quality sidecars
+    (``OUT.quality.csv``/``.png`` unless ``--no-quality``) and ``--actor-out``, all checked now
+    against the inputs and each other."""
+    from ..evaluation.quality import quality_path
+    from ..fileio import OutputPlan
+
+    plan = OutputPlan(inputs)
+    out = plan.add(args.out, "--out")
+    if not args.no_quality:
+        report = quality_path(out)
+        plan.add(report, "the quality report (--no-quality: none)")
+        plan.add(report.with_suffix(".png"), "the quality plot (--no-quality: none)")
+    actor_out = plan.add(args.actor_out, "--actor-out", (".npz",)) if args.actor_out else None
+    return plan, out, actor_out
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fileio import check_output_path
     from ..session import CaptureSession
     from ..take import resolve_camera
 
     inputs = [args.landmarks, args.video, args.rig, args.landmark_vertices, args.camera, args.prior, args.aam]
-    check_output_path(args.out, inputs)
     settings = settings_from_args(args)
-    if args.actor_out:
-        if settings.actor_calibration == "off":
-            raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
-                               "add one, or fit an actor with 'python -m solver fit-actor'")
-        check_output_path(args.actor_out, inputs + [args.out], "--actor-out", (".npz",))
+    if args.actor_out and settings.actor_calibration == "off":
+        raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
+                           "add one, or fit an actor with 'python -m solver fit-actor'")
+    plan, out, actor_out = plan_outputs(args, inputs)
     rig = _load_rig(args)
     prior, label = _load_prior(args, rig, settings)
     if not args.quiet:
@@ -123,11 +149,13 @@ def run(args: argparse.Namespace) -> int:
     take, settings = _take(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)
-    result.write(args.out, args.format)
-    written = [] if args.no_quality else result.write_quality(args.out)
-    if args.actor_out and result.actor_rig is not None:
-        result.actor_rig.save(args.actor_out)
-        written.append(args.actor_out)
+    with plan:   # every output renamed into place together, or none
+        result.write(plan.staged(out), args.format, args.llf_fps)
+        if not args.no_quality:
+            result.write_quality(plan.staged(out))
+        if actor_out is not None and result.actor_rig is not None:
+            result.actor_rig.save(plan.staged(actor_out))
+    written = [str(p) for p in plan.written if p != out]
     if result.actor_report is not None and not args.quiet:
         print(result.actor_report.summary(), file=sys.stdout)
     for line in result.warnings:

@@ -212,7 +212,14 @@ def test_solve_writes_a_true_live_link_face_csv(setup):
                            out="llf.csv")) == 0
     header = (d / "llf.csv").read_text().splitlines()[0].split(",")
     assert header == list(LIVELINK_COLUMNS)
+    rows = read_livelink_csv(d / "llf.csv")
+    assert rows.n_frames == 24 and rows.fps == 60                 # 12 frames at 30 fps: 24 rows at the app's 60/s
+    assert main(solve_args(d, "--no-prior", "--jaw-mode", "fixed", "--format", "llf", "--quiet",
+                           "--llf-fps", "source", out="llf.csv")) == 0
     take = read_livelink_csv(d / "llf.csv")
+    assert take.n_frames == 12 and take.fps == 30
+    # every other row is a video frame (to the landmark file's times, written to 1 µs)
+    np.testing.assert_allclose(rows.weights[::2], take.weights, atol=1e-4)
     rig_take_ok = np.arange(12) != 5
     assert np.isfinite(take.weights).all()
     jaw = take.weights[:, take.names.index("JawOpen")]
@@ -253,3 +260,27 @@ def test_solve_without_prior_flag_uses_bundled_default_and_says_so(setup, capsys
     assert np.all((take.weights[ok] >= 0) & (take.weights[ok] <= 1))
     assert main(solve_args(d, "--no-prior", "--jaw-mode", "fixed", out="n.csv")) == 0
     assert "prior: none (--no-prior)" in capsys.readouterr().out
+
+
+def test_solve_picks_up_the_landmark_file_in_an_obj_set_folder(setup, capsys, monkeypatch):
+    """Issue 17: ``--rig DIR`` of an OBJ set holding ICT-FaceKit's ``vertex_indices.json`` needs no
+    ``--landmark-vertices``; the solve says in one line which file it used."""
+    from solver.rig import find_landmark_file, write_obj_set
+
+    d, W = setup
+    monkeypatch.setenv("FACECAP_CACHE", str(d / "cache"))
+    rig = Rig.load(d / "rig.npz")
+    rig.face_indices, rig.face_offsets = np.array([0, 1, 2], np.int32), np.array([0, 3], np.int32)
+    folder = write_obj_set(rig, d / "objset")
+    assert find_landmark_file(folder) is None
+    argv = ["solve", "--rig", str(folder), "--landmarks", str(d / "lm.csv"), "--camera", str(d / "cam.json"),
+            "--no-prior", "--out", str(d / "w.csv")]
+    assert "landmark" in run_error(capsys, argv)                    # none given, none in the folder
+    (folder / "vertex_indices.json").write_text(json.dumps({"idx_to_landmark_verts": rig.landmark_vertices.tolist(),
+                                                            "idx_to_fitting_verts": list(range(100))}))
+    assert find_landmark_file(folder) == folder / "vertex_indices.json"
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if "vertex_indices.json" in line]
+    assert len(lines) == 1 and lines[0].startswith("landmark vertices: "), out
+    assert "solved 12 frames" in out
