@@ -7,9 +7,11 @@ import bpy
 from solver.options import OPTIONS
 
 from . import overlay, rig_io
+from .registration import classes_factory
 from .operators import landmark_description
-from .operators.common import (PACKED_PRIOR_TEXT, why_no_clip, why_no_landmark_vertices, why_no_tracks)
-from .operators.solve import no_prior_warning
+from .operators.common import (PACKED_PRIOR_TEXT, rig_candidate, why_no_clip, why_no_landmark_vertices,
+                               why_no_tracks)
+from .operators.solve import no_prior_warning, prior_line
 
 
 def status_line(layout, done: bool, text: str) -> None:
@@ -77,14 +79,15 @@ def draw_rig(layout, context):
     missing = why_no_landmark_vertices(context)
     status_line(layout, not missing, missing or "Step 2 done: the rig has shape keys and 68 landmark vertices")
     layout.prop(s, "rig_object")
-    obj = s.rig_object
+    obj = rig_candidate(context)           # the chosen rig, else the active mesh with shape keys
     row = layout.row(align=True)
     row.operator("facecap.import_obj_set", icon="IMPORT")
     if obj is None:
         return
+    if s.rig_object is None:
+        layout.label(text=f"Using the active object {obj.name}", icon="INFO")
     if not rig_io.shape_key_names(obj):
-        layout.label(text=f"{obj.name} has no shape keys", icon="ERROR")
-        return
+        return                             # the status line above says what to pick
     box = layout.box()
     box.label(text="Shape Mapping (key → solver name)")
     box.template_list("FACECAP_UL_mapping", "", obj.facecap, "mapping", obj.facecap, "mapping_index", rows=6)
@@ -116,7 +119,9 @@ def draw_rig(layout, context):
         col.label(text="Enter Edit Mode and select a vertex", icon="INFO")
     box = layout.box()
     box.label(text="Actor: the rig fitted to the performer's face")
-    box.operator("facecap.fit_actor", text="Fit Actor…", icon="USER")
+    row = box.row(align=True)
+    row.operator("facecap.fit_actor", text="Fit Actor…", icon="USER")
+    row.operator("facecap.fit_actor_scan", text="Fit Actor to Scan…", icon="MESH_DATA")
 
 
 def draw_landmarks(layout, context):
@@ -145,7 +150,10 @@ def draw_camera(layout, context):
     text = {"GUESS": "Step 4: intrinsics guessed from the video size (calibrate for better depth)",
             "MANUAL": "Step 4 done: intrinsics typed in or calibrated",
             "FILE": "Step 4 done: intrinsics from a camera file"}[s.camera_source]
-    if s.camera_source == "FILE" and not s.camera_path:
+    missing = why_no_clip(context)
+    if missing:
+        status_line(layout, False, missing)
+    elif s.camera_source == "FILE" and not s.camera_path:
         status_line(layout, False, "Choose the Camera File (or set Intrinsics to Guess)")
     else:
         status_line(layout, True, text)
@@ -171,7 +179,7 @@ def draw_camera(layout, context):
 
             cam = Camera.guess(*movie.size)
             layout.label(text=f"Guess: f = {cam.fx:.0f} px for {movie.size[0]}×{movie.size[1]}", icon="INFO")
-    layout.operator("facecap.camera_guess", text="Copy Guess to Manual")
+    layout.operator("facecap.camera_guess")
     box = layout.box()
     box.label(text="Calibrate from a checkerboard clip")
     box.prop(s, "calib_clip")
@@ -183,12 +191,15 @@ def draw_camera(layout, context):
     if s.calib_rms >= 0:
         box.label(text=f"Reprojection error {s.calib_rms:.3f} px ({s.calib_views} views)")
     layout.operator("facecap.setup_camera", icon="OUTLINER_OB_CAMERA")
+    layout.prop(s, "camera_sets_scene")
 
 
 def draw_prior(layout, context):
     s = context.scene.facecap
     warning = no_prior_warning(s, has_prior_file(s))
-    status_line(layout, not warning, warning or f"Step 5 done: prior {s.prior_summary or s.prior_path}")
+    done = (f"Step 5 done: prior {s.prior_summary or s.prior_path}" if has_prior_file(s)
+            else prior_line(s, "") + " (train or choose one for this performer)")
+    status_line(layout, not warning, warning or done)
     layout.prop(s, "use_prior")
     layout.prop(s, "prior_path")
     if s.prior_summary:
@@ -201,7 +212,9 @@ def draw_prior(layout, context):
     box = layout.box()
     box.prop(s, "prior_source")
     if s.prior_source != "ACTIONS":
-        box.prop(s, "prior_inputs")
+        row = box.row(align=True)
+        row.prop(s, "prior_inputs")
+        row.operator("facecap.choose_prior_inputs", text="", icon="FILEBROWSER")
     if s.prior_source == "MARKERS":
         box.prop(s, "marker_map_path")
     box.operator("facecap.train_prior", icon="OUTLINER_DATA_POINTCLOUD")
@@ -218,10 +231,20 @@ def draw_solve(layout, context):
         row.label(text=warning, icon="ERROR")
     draw_options(layout, s, "solve")
     layout.prop(s, "interpolation")
+    layout.prop(s, "key_timing")
+    layout.prop(s, "key_tolerance")
     layout.prop(s, "replace_action")
     layout.prop(s, "head_pose")
     if s.head_pose != "NONE":
         layout.prop(s, "camera_object")
+        layout.prop(s, "camera_sets_scene")
+    if getattr(s, "gaze", False):
+        for side in ("right", "left"):
+            row = layout.row(align=True)
+            row.prop(s, f"eye_{side}_object")
+            target = getattr(s, f"eye_{side}_object")
+            if target is not None and target.type == "ARMATURE":
+                row.prop_search(s, f"eye_{side}_bone", target.data, "bones", text="")
     row = layout.row()
     row.scale_y = 1.5
     row.enabled = not s.running
@@ -232,6 +255,11 @@ def draw_solve(layout, context):
         layout.label(text=s.status)
     if s.last_error_px >= 0:
         layout.label(text=f"Mean reprojection error {s.last_error_px:.2f} px, {s.last_lost} lost frames")
+    box = layout.box()
+    box.label(text="Drive other rigs (bones, meshes) by name")
+    box.prop(s, "key_controls")
+    box.prop(s, "driven_object")
+    box.operator("facecap.add_drivers", icon="DRIVER")
 
 
 def draw_quality(layout, context):
@@ -312,12 +340,4 @@ def _panels(space: str, keys=None) -> list:
 PANELS = _panels("VIEW_3D") + _panels("CLIP_EDITOR", CLIP_SECTIONS)  # both: the whole workflow
 CLASSES = (FACECAP_UL_mapping, *RETARGET_CLASSES, *PANELS)
 
-
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = classes_factory(CLASSES)

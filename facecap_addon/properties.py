@@ -8,7 +8,9 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
-from solver.options import CHOICES, OPTIONS, default, description, field_type
+from .compat import path_options
+from .registration import classes_factory, remove_pointer
+from solver.options import CHOICES, OPTIONS, blender_description, default, field_type
 from solver.evaluation.quality import JUMP_THRESHOLD, REPROJECTION_THRESHOLD_PX
 
 # Display names of the capture options' choices (the values themselves are the solver's:
@@ -39,6 +41,13 @@ ENUM_ITEMS = {
                                     "(those frames are solved again with it)"),
         ("take", "Whole Take", "Learn the performer's face from the whole take first, then solve"),
     ],
+    "smoothing": [
+        ("fixed-interval", "Whole Take (Zero Lag)", "Smooth landmarks and head pose forward and back over "
+                                                    "the whole take: blinks and jaw drops are not delayed "
+                                                    "(default for Solve and Bake)"),
+        ("causal", "Live (Causal)", "Smooth forward only, frame by frame, as a live capture must: peaks "
+                                    "come up to 1–2 frames late"),
+    ],
 }
 
 
@@ -47,8 +56,7 @@ def option_property(opt):
     ``solver.options``)."""
     field = opt.field
     kind, value = field_type(field), default(field)
-    desc = description(field) + (f" ({opt.unit})" if opt.unit else "")
-    common = dict(name=opt.blender_label, description=desc)
+    common = dict(name=opt.blender_label, description=blender_description(field))
     if field in CHOICES:
         return EnumProperty(items=ENUM_ITEMS[field], default=value, **common)
     if kind is bool:
@@ -58,15 +66,22 @@ def option_property(opt):
         limits["min"] = opt.minimum if kind is float else int(opt.minimum)
     if opt.soft_maximum is not None:
         limits["soft_max"] = opt.soft_maximum if kind is float else int(opt.soft_maximum)
-    if kind is int:
-        return IntProperty(default=value, **limits, **common)
+    if opt.maximum is not None:       # the same hard limit the command line checks (solver.options)
+        limits["max"] = opt.maximum if kind is float else int(opt.maximum)
     value = opt.none_value if value is None else value
+    if kind is int:
+        return IntProperty(default=int(value), **limits, **common)
     precision = 6 if 0 < abs(value) < 0.01 else 3
     return FloatProperty(default=value, precision=precision, **limits, **common)
 
 
-def _is_mesh(_self, obj) -> bool:
-    return obj.type == "MESH"
+def _is_rig(_self, obj) -> bool:
+    """Only meshes with shape keys can be picked as the face rig."""
+    return obj.type == "MESH" and obj.data.shape_keys is not None
+
+
+def _has_shape_keys(_self, obj) -> bool:
+    return obj.type == "MESH" and obj.data.shape_keys is not None
 
 
 def _is_camera(_self, obj) -> bool:
@@ -139,15 +154,16 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     take_name: StringProperty(name="Take", description="Name of the Action / slot to bake into "
                               "(default: the clip's name)")
     # --- rig
-    rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_mesh,
-                                description="Mesh with the expression shape keys to animate")
+    rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_rig,
+                                description="Mesh with the expression shape keys to animate (empty: "
+                                            "the active object, when it is a mesh with shape keys)")
     show_landmark_vertices: BoolProperty(name="Show Landmark Vertices", default=True,
                                          description="Draw the assigned landmark vertices and "
                                                      "their numbers in the 3D View")
     landmark_step: IntProperty(name="Landmark", min=0, max=67, default=0,
                                description="Landmark (iBUG index) the guided assignment is on")
     # --- landmarks (the detector is a capture option, added below)
-    aam_path: StringProperty(name="AAM", subtype="FILE_PATH",
+    aam_path: StringProperty(name="AAM", subtype="FILE_PATH", options=path_options(),
                              description="Active appearance model (.npz) used to refine detections")
     aam_frames: IntProperty(name="Training Frames", default=15, min=2, max=200,
                             description="How many corrected frames train the AAM")
@@ -165,7 +181,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("GUESS", "Guess", "Focal length guessed from the image size"),
         ("MANUAL", "Manual / Calibrated", "The values below (typed in or from calibration)"),
         ("FILE", "File", "A camera JSON file")])
-    camera_path: StringProperty(name="Camera File", subtype="FILE_PATH",
+    camera_path: StringProperty(name="Camera File", subtype="FILE_PATH", options=path_options(),
                                 description="Camera JSON {fx, fy, cx, cy, width, height[, dist]} in pixels "
                                             "(write one with 'python -m solver calibrate')")
     fx: FloatProperty(name="fx (px)", default=0.0, min=0.0, description="Focal length along x, in pixels")
@@ -195,18 +211,20 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     calib_views: IntProperty(name="Views Used", default=0,
                              description="Checkerboard views the last calibration used")
     # --- prior
-    prior_path: StringProperty(name="Prior", subtype="FILE_PATH",
+    prior_path: StringProperty(name="Prior", subtype="FILE_PATH", options=path_options(),
                                description="Trained 3D spatial prior (.npz), kept with the .blend")
     prior_source: EnumProperty(name="Train From", default="LIVELINK",
                                description="What capture data the prior is trained on", items=[
         ("LIVELINK", "Live Link Face CSV", "ARKit captures exported by Live Link Face"),
         ("ACTIONS", "Shape-Key Actions", "Existing shape-key animation in this file"),
-        ("MARKERS", "Marker Files", "Optical facial marker captures (CSV)")])
-    prior_inputs: StringProperty(name="Files", subtype="FILE_PATH",
-                                 description="A file or a folder of files to train the prior from; "
-                                             "several paths separated by ';'")
+        ("MARKERS", "Marker Files", "Optical facial marker captures (CSV or C3D)")])
+    # several paths in one text (not a FILE_PATH: its file browser would replace them with one file)
+    prior_inputs: StringProperty(name="Files",
+                                 description="Capture files or folders (searched with their sub-folders) "
+                                             "to train the prior from, separated by ';' (the file button "
+                                             "picks several files at once)")
     marker_map_path: StringProperty(
-        name="Marker Map", subtype="FILE_PATH",
+        name="Marker Map", subtype="FILE_PATH", options=path_options(),
         description="JSON {marker name: vertex index} for marker files (empty: place markers by "
                     "their iBUG landmark equivalents, AnimFace names)")
     prior_summary: StringProperty(name="Prior Summary", default="",
@@ -214,8 +232,9 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
     prior_clusters: IntProperty(name="Clusters", default=0, description="Mean-shift clusters in the prior")
     prior_frames: IntProperty(name="Frames", default=0, description="Capture frames the prior was trained on")
     use_prior: BoolProperty(name="Use Prior", default=True,
-                            description="Regularise the solve with the 3D prior (off: a plain bounded fit, "
-                                        "noisier and wrong in depth)")
+                            description="Regularise the solve with the 3D prior: the chosen file, or without one "
+                                        "facecap's bundled default (Live Link Face ROM takes). Off: a plain "
+                                        "bounded fit, noisier and wrong in depth")
     # --- solve / bake (the capture options are added below, from solver.options)
     replace_action: BoolProperty(
         name="Replace Existing Action", default=False,
@@ -225,14 +244,49 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("LINEAR", "Linear", "Straight lines between keys (fastest to write)"),
         ("BEZIER", "Bezier", "Smooth curves with automatic handles"),
         ("CONSTANT", "Constant", "Hold each key until the next")])
+    key_timing: EnumProperty(name="Keys On", default="TRUE_TIME",
+                             description="Where the keys go when the take's frame rate differs from "
+                                         "the scene's", items=[
+        ("TRUE_TIME", "Video Frame Times", "A key at each video frame's true time (between scene "
+                                           "frames when the rates differ)"),
+        ("SCENE_FRAMES", "Scene Frames", "A key on every whole scene frame, interpolated from the "
+                                         "video frames around it")])
+    key_tolerance: FloatProperty(
+        name="Key Reduction", default=0.0, min=0.0, soft_max=0.05, precision=4,
+        description="Drop keys that the straight line between their neighbours reproduces within "
+                    "this weight (0: keep every key)")
+    key_controls: BoolProperty(
+        name="Key Control Properties", default=False,
+        description="Also key the weights as ARKit-named custom properties of the 'FaceCap Controls' "
+                    "empty, for drivers (bones of a face rig, other meshes)")
+    driven_object: PointerProperty(
+        type=bpy.types.Object, name="Drive", poll=_has_shape_keys,
+        description="Another mesh whose shape keys should follow the control properties by name")
     head_pose: EnumProperty(name="Head Pose", default="NONE",
                             description="Also key the solved head pose", items=[
         ("NONE", "None", "Only shape keys"),
         ("OBJECT", "Move Head", "Key the rig object's transform in front of the camera"),
         ("CAMERA", "Move Camera", "Key the camera around a still head")])
     camera_object: PointerProperty(type=bpy.types.Object, name="Camera", poll=_is_camera,
-                                   description="Camera for the head pose and overlay "
-                                               "(default: the scene camera, created if missing)")
+                                   description="Camera for the head pose and overlay (empty: a "
+                                               "dedicated FaceCap Camera, made the first time)")
+    camera_sets_scene: BoolProperty(
+        name="Set Scene Camera and Resolution", default=False,
+        description="Camera Overlay and Solve with head pose also make the FaceCap camera the scene "
+                    "camera and set the render resolution to the video's (off: the scene's camera and "
+                    "render settings are left as they are)")
+    eye_right_object: PointerProperty(
+        type=bpy.types.Object, name="Right Eye",
+        description="The performer's right eye: an object, or an armature with the bone below, "
+                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
+    eye_right_bone: StringProperty(name="Bone", default="",
+                                   description="Bone of the right-eye armature (empty: the object itself)")
+    eye_left_object: PointerProperty(
+        type=bpy.types.Object, name="Left Eye",
+        description="The performer's left eye: an object, or an armature with the bone below, "
+                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
+    eye_left_bone: StringProperty(name="Bone", default="",
+                                  description="Bone of the left-eye armature (empty: the object itself)")
     # --- Live Link Face and retarget
     source_action: PointerProperty(
         type=bpy.types.Action, name="Take Action", poll=_is_shape_key_action,
@@ -242,7 +296,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         ("ACTION", "Rig Action", "The Take Action on the face rig (a solve, an import, hand animation)"),
         ("FILE", "CSV File", "A Live Link Face CSV or a facecap weights CSV")],
         description="Where the take to retarget comes from")
-    retarget_file: StringProperty(name="Take File", subtype="FILE_PATH",
+    retarget_file: StringProperty(name="Take File", subtype="FILE_PATH", options=path_options(),
                                   description="Live Link Face CSV or facecap weights CSV to retarget")
     # --- status (written by the operators, shown read-only)
     status: StringProperty(name="Status", default="", description="What the last FaceCap job did")
@@ -267,7 +321,7 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
                                                "previous solved frame, in rig units (cm for ICT)")
     # --- landmark file source
     landmark_file: StringProperty(
-        name="Landmark File", subtype="FILE_PATH",
+        name="Landmark File", subtype="FILE_PATH", options=path_options(),
         description="68-point landmarks tracked elsewhere (facecap or OpenFace CSV, iBUG .pts, JSON) to load "
                     "into the clip's tracks instead of detecting")
 
@@ -278,15 +332,16 @@ for _opt in OPTIONS:          # one property per capture option: a new setting a
 CLASSES = (FACECAP_PG_shape_map, FACECAP_PG_rig, FACECAP_PG_scene)
 
 
+_register_classes, _unregister_classes = classes_factory(CLASSES)
+
+
 def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
+    _register_classes()
     bpy.types.Scene.facecap = PointerProperty(type=FACECAP_PG_scene)
     bpy.types.Object.facecap = PointerProperty(type=FACECAP_PG_rig)
 
 
 def unregister() -> None:
-    del bpy.types.Object.facecap
-    del bpy.types.Scene.facecap
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+    remove_pointer(bpy.types.Object, "facecap")
+    remove_pointer(bpy.types.Scene, "facecap")
+    _unregister_classes()

@@ -6,7 +6,8 @@
   Solver pixels are OpenCV's (0-based, pixel centres at integers, y down), so
   ``x_n = (x + 0.5) / width`` and ``y_n = 1 − (y + 0.5) / height``. Lost frames have no marker.
 * Scene frame rate from a video (integer fps + fps_base for NTSC-style rates).
-* Blender camera from intrinsics (lens, sensor, shift) with the clip as background: the overlay.
+* Blender camera from intrinsics (lens, sensor, shift) with the clip as background: the overlay, on
+  a dedicated FaceCap camera (the scene's camera and render settings only with the user's consent).
 """
 
 from __future__ import annotations
@@ -79,15 +80,17 @@ def fps_to_scene(fps: float) -> tuple[int, float]:
 
 
 def match_scene_to_clip(scene: bpy.types.Scene, clip: bpy.types.MovieClip, rate: bool = True,
-                        frame_range: bool = True) -> None:
-    """Set the scene's frame rate and/or frame range to the clip's."""
-    match_scene_to_video(scene, clip_fps(clip), clip.frame_duration, tuple(clip.size), rate, frame_range)
+                        frame_range: bool = True, resolution: bool = False) -> None:
+    """Set the scene's frame rate, frame range and/or render resolution to the clip's."""
+    size = tuple(clip.size) if resolution else (0, 0)
+    match_scene_to_video(scene, clip_fps(clip), clip.frame_duration, size, rate, frame_range)
     clip.frame_start = scene.frame_start
 
 
 def match_scene_to_video(scene: bpy.types.Scene, fps: float, n_frames: int, size=(0, 0),
                          rate: bool = True, frame_range: bool = True) -> None:
-    """Set the scene's frame rate, range (the video's duration in scene frames) and resolution."""
+    """Set the scene's frame rate, range (the video's duration in scene frames) and, when ``size``
+    is given, the render resolution."""
     if rate:
         scene.render.fps, scene.render.fps_base = fps_to_scene(fps)
     if frame_range:
@@ -157,6 +160,54 @@ def write_landmark_tracks(clip, frames, points, prefix: str = TRACK_PREFIX, colo
         fr = np.empty(n, np.int32)
         markers.foreach_get("frame", fr)
         markers.foreach_set("mute", np.array([int(f) not in keep for f in fr], dtype=bool))
+
+
+#: The two iris-centre tracks (the performer's right and left eye; :mod:`solver.landmarks.eyes`).
+IRIS_TRACKS = ("FaceCapIris.R", "FaceCapIris.L")
+
+
+def write_iris_tracks(clip, frames, eyes) -> None:
+    """Set the clip's two iris tracks to ``eyes`` (T, 2, 3) (x, y pixels and confidence) at video
+    ``frames``; an eye without a centre gets no marker (or a muted one: Blender keeps a track's
+    last marker). The confidence is not kept (markers have none): a stored centre reads back as 1."""
+    eyes = np.asarray(eyes, dtype=np.float64).reshape(-1, 2, 3)
+    tracks = _tracking_tracks(clip)
+    w, h = clip.size
+    frames = np.asarray(frames, dtype=np.int64) + 1        # clip frames are 1-based
+    for e, name in enumerate(IRIS_TRACKS):
+        good = np.flatnonzero(np.isfinite(eyes[:, e]).all(axis=1))
+        if good.size == 0 and tracks.get(name) is None:
+            continue
+        track = tracks.get(name) or tracks.new(name=name, frame=int(frames[good[0]]))
+        track.select = False
+        markers = track.markers
+        for k in good:
+            markers.insert_frame(int(frames[k]), co=(float((eyes[k, e, 0] + 0.5) / w),
+                                                     float(1.0 - (eyes[k, e, 1] + 0.5) / h)))
+        keep = set(int(f) for f in frames[good])
+        for f in [m.frame for m in markers if m.frame not in keep]:
+            if len(markers) > 1:
+                markers.delete_frame(f)
+        for m in markers:
+            m.mute = m.frame not in keep
+
+
+def read_iris_tracks(clip, n_frames: int | None = None) -> np.ndarray | None:
+    """(T, 2, 3) iris centres from the clip's iris tracks (NaN rows where an eye has no enabled
+    marker; confidence 1), or None when the clip has neither track."""
+    tracks = _tracking_tracks(clip)
+    found = [tracks.get(name) for name in IRIS_TRACKS]
+    if all(t is None for t in found):
+        return None
+    w, h = clip.size
+    n = int(n_frames or clip.frame_duration)
+    out = np.full((n, 2, 3), np.nan)
+    for e, track in enumerate(found):
+        for m in (track.markers if track is not None else []):
+            k = m.frame - 1
+            if not m.mute and 0 <= k < n:
+                out[k, e] = (m.co[0] * w - 0.5, (1.0 - m.co[1]) * h - 0.5, 1.0)
+    return out
 
 
 #: Custom property of a clip holding the true time (s) of each tracked frame, as the landmark
@@ -294,20 +345,40 @@ def store_camera(settings, cam) -> None:
     settings.camera_source = "MANUAL"
 
 
-def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Object:
-    """A Blender camera matching the intrinsics, with ``clip`` as its background (the overlay).
+#: Custom property marking the camera object FaceCap made for itself (reused, never the user's).
+CAMERA_TAG = "facecap_camera"
+CAMERA_NAME = "FaceCap Camera"
+
+
+def facecap_camera(scene) -> bpy.types.Object:
+    """The scene's dedicated FaceCap camera: the chosen Camera, else the one FaceCap made before
+    (tagged), else a new one at the origin looking along +Y. Never the scene's own camera."""
+    chosen = scene.facecap.camera_object
+    if chosen is not None and chosen.type == "CAMERA":
+        return chosen
+    for obj in scene.objects:
+        if obj.type == "CAMERA" and obj.get(CAMERA_TAG):
+            return obj
+    data = bpy.data.cameras.new(CAMERA_NAME)
+    cam_obj = bpy.data.objects.new(CAMERA_NAME, data)
+    cam_obj[CAMERA_TAG] = True
+    scene.collection.objects.link(cam_obj)
+    cam_obj.location = (0.0, 0.0, 0.0)
+    cam_obj.rotation_euler = (math.pi / 2, 0.0, 0.0)   # at the origin, looking along +Y
+    return cam_obj
+
+
+def setup_blender_camera(scene, cam, clip=None, cam_obj=None, set_scene: bool = False) -> bpy.types.Object:
+    """The FaceCap camera (:func:`facecap_camera`, or ``cam_obj``) set to the intrinsics, with
+    ``clip`` as its background (the overlay).
 
     Sensor 36 mm along the longer side; lens = f · sensor / longer side; the principal point
-    offset becomes lens shift.
+    offset becomes lens shift. The scene's camera and render settings are only changed with
+    ``set_scene`` (the user's consent): then the FaceCap camera becomes ``scene.camera`` and the
+    render resolution and pixel aspect become the video's.
     """
     if cam_obj is None:
-        cam_obj = scene.facecap.camera_object or scene.camera
-    if cam_obj is None:
-        data = bpy.data.cameras.new("FaceCap Camera")
-        cam_obj = bpy.data.objects.new("FaceCap Camera", data)
-        scene.collection.objects.link(cam_obj)
-        cam_obj.location = (0.0, 0.0, 0.0)
-        cam_obj.rotation_euler = (math.pi / 2, 0.0, 0.0)   # at the origin, looking along +Y
+        cam_obj = facecap_camera(scene)
     data = cam_obj.data
     w, h = cam.width, cam.height
     longer = max(w, h)
@@ -317,8 +388,11 @@ def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Objec
     data.shift_x = (w / 2.0 - (cam.cx + 0.5)) / longer
     data.shift_y = ((cam.cy + 0.5) - h / 2.0) / longer
     data.clip_start, data.clip_end = 0.01, 1000.0
-    scene.render.resolution_x, scene.render.resolution_y = int(w), int(h)
-    scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = 1.0, float(cam.fy / cam.fx)
+    if set_scene:
+        scene.render.resolution_x, scene.render.resolution_y = int(w), int(h)
+        scene.render.resolution_percentage = 100
+        scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = 1.0, float(cam.fy / cam.fx)
+        scene.camera = cam_obj
     if clip is not None:
         data.show_background_images = True
         bg = next((b for b in data.background_images if b.source == "MOVIE_CLIP"), None) \
@@ -328,9 +402,25 @@ def setup_blender_camera(scene, cam, clip=None, cam_obj=None) -> bpy.types.Objec
         bg.use_camera_clip = False
         bg.alpha = 1.0
         bg.frame_method = "STRETCH"
-    scene.camera = cam_obj
     scene.facecap.camera_object = cam_obj
     return cam_obj
+
+
+def camera_advice(scene, cam_obj, cam) -> str:
+    """What the user should know to see the overlay through ``cam_obj`` ("" when nothing): the
+    camera view only lines up with the video when the render size has the video's shape."""
+    r = scene.render
+    rw, rh = r.resolution_x * r.pixel_aspect_x, r.resolution_y * r.pixel_aspect_y
+    notes = []
+    if abs(rw / rh - cam.width / (cam.height * cam.fy / cam.fx)) > 1e-3:     # as set_scene sets it
+        notes.append(f"the render size is {r.resolution_x}×{r.resolution_y}, the video's {cam.width}×{cam.height}: "
+                     "the overlay lines up only at the video's shape")
+    if scene.camera is not cam_obj:
+        notes.append(f"the scene camera is {scene.camera.name if scene.camera else 'none'}")
+    if not notes:
+        return ""
+    return (f"{cam_obj.name} is set up; " + "; ".join(notes)
+            + " (tick Set Scene Camera and Resolution in FaceCap ▸ Camera to change them)")
 
 
 def save_blend_atomic(path, compress: bool = False) -> None:

@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from .commands import add_version_argument, use_plain_help
 from .errors import FacecapError, one_line, print_warnings_as_lines
 from .fileio import Terminated, exit_code, interrupts_as_exceptions, release_after_interrupt
 
@@ -26,14 +27,26 @@ COMMAND_MODULES = [
     "solver.commands.evaluate_cmd",
     "solver.commands.actor_cmd",
     "solver.commands.bench_cmd",
+    "solver.commands.manifest_cmd",
 ]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one ``error: …`` line (exit 2) naming the command's
+    ``--help``, as every other facecap error, instead of a usage block followed by the line."""
+
+    error_prefix = "error: "
+
+    def error(self, message: str):
+        self.exit(2, f"{self.error_prefix}{message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m solver",
         description="facecap solver: markerless monocular face capture onto blendshape rigs.",
         epilog="Run 'python -m solver COMMAND --help' for a command's options.")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -43,15 +56,21 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    use_plain_help(parser)  # help texts come from docstrings: print them without reST markup
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; errors are one line on stderr (exit 2), :class:`FacecapWarning` one
-    ``warning: …`` line each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
+    """Run one command; errors are one line on stderr (exit 2), warnings one ``warning: …`` line
+    each; Ctrl-C and SIGTERM stop cleanly (no temporary files, an old output
     intact) with exit 130 / 143."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:   # a bad flag: its one error line is printed; --help exits as usual
+        if exc.code in (0, None):
+            raise
+        return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
@@ -68,5 +87,15 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+def run_as_program() -> int:
+    """``python -m solver``: :func:`main` with the native libraries' log lines off (set before
+    MediaPipe, TFLite or OpenCV load; :mod:`solver.landmarks.native_logs`). A script calling
+    :func:`main` keeps its own logging."""
+    from .landmarks.native_logs import quiet_native_logs
+
+    quiet_native_logs()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_as_program())

@@ -14,6 +14,7 @@ table, :data:`solver.options.OPTIONS`, so a field added here appears everywhere 
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from .errors import FacecapError
@@ -22,6 +23,7 @@ JAW_MODES = ("fixed", "downweight", "contour")
 DETECTORS = ("mediapipe", "dlib")
 PRIOR_METHODS = ("facecap", "paper", "neglog", "gaussian", "ridge")
 ACTOR_CALIBRATIONS = ("off", "online", "take")
+SMOOTHINGS = ("fixed-interval", "causal")
 
 
 @dataclass
@@ -78,7 +80,7 @@ class TrackerSettings:
         frame's shape fast expressions look like outliers too, and it did not lower the 3D error
         (σ = 2 px, 2 % outliers of 10 px).
     min_inlier_fraction : float, default 0.75
-        ``reject_outliers`` acts only when at least this fraction of landmarks are inliers.
+        Outlier rejection acts only when at least this fraction of landmarks are inliers.
     joint_refine : bool, default True
         Refine pose and weights together by Gauss–Newton after PnP: removes the one-frame lag of a
         PnP against the previous frame's shape.
@@ -87,8 +89,8 @@ class TrackerSettings:
     fit_iterations : int, default 6
         Cap on Gauss–Newton iterations per fit.
     fit_tol : float, default 1e-4
-        The fit stops when its next step would change no weight by more than this (makes the
-        weights a continuous function of the landmarks; see ``solver.fitting.fit._gauss_newton``).
+        The fit stops when its next step would change no weight by more than this (the weights
+        then change smoothly with the landmarks). See ``solver.fitting.fit._gauss_newton``.
     damping : float, default 1e-6
         Levenberg damping added to the Gauss–Newton normal matrix.
     prior_scale : float, default 1.0
@@ -111,6 +113,10 @@ class TrackerSettings:
     recover_threshold_px : float, default 12.0
         A tracked frame whose mean reprojection error exceeds this (px) is solved again from a
         RANSAC PnP and the better solution kept (tracking slipped).
+    temporal_term : bool, default True
+        Let the prior's temporal term (if it has one) tie each frame to the previous frame's
+        weights. The capture session turns it off with fixed-interval smoothing, whose two-sided
+        smoothing of the landmarks replaces this causal (lagging) one.
     """
 
     fps: float = 30.0
@@ -144,6 +150,7 @@ class TrackerSettings:
     contour_passes: int = 1
     max_lost_frames: int = 10
     recover_threshold_px: float = 12.0
+    temporal_term: bool = True
 
     def __post_init__(self) -> None:
         if self.jaw_mode not in JAW_MODES:
@@ -171,13 +178,37 @@ class CaptureSettings(TrackerSettings):
     prior_lambda : float or None, default None
         The prior term's weight λ (empty: the method's default). See :data:`solver.prior.terms.DEFAULTS`.
     actor_calibration : {"off", "online", "take"}, default "off"
-        Learn the performer's face from the take before trusting its expressions: "online" adapts
-        during the first ``actor_seconds`` and then holds the actor fixed (those first frames are
-        solved again with it), "take" fits the actor on the whole take's landmarks and then solves
-        (:func:`solver.actor.calibration.fit_actor_from_landmarks`; ``benchmarks/bench_actor.py``).
+        Learn the performer's face from the take before trusting its expressions: "online" learns it
+        during the take's first seconds and then holds it (those first frames are solved again with
+        it), "take" learns it from the whole take's landmarks and then solves. Online calibrates on
+        the first ``actor_seconds``; see :func:`solver.actor.calibration.fit_actor_from_landmarks`
+        and ``benchmarks/bench_actor.py``.
     actor_seconds : float, default 5.0
         With online actor calibration: how many seconds of the take to calibrate on (at least 30
         frames with a face; some head rotation in them makes the face's depth observable).
+    smoothing : {"fixed-interval", "causal"}, default "fixed-interval"
+        How a whole take's landmarks and head pose are smoothed: "fixed-interval" runs the Kalman
+        filters forward and then back over the take (Rauch–Tung–Striebel), so a blink or a jaw drop
+        is not delayed; "causal" filters forward only, frame by frame, as a live capture must (a
+        peak then comes up to 1–2 frames late). Either way only when Smooth Landmarks / Smooth Head
+        Pose are on.
+    smoother_process_noise : float, default 3e8
+        Spectral density of the fixed-interval landmark smoother's acceleration noise (px²/s⁵). Higher
+        than the causal filter's: a two-sided smoother with the causal q would flatten a blink (the
+        eye aspect ratio's dip on single_face.mp4 from 0.11 to 0.24); 3e8 keeps the dip at the same
+        frame (0.137) with less frame-to-frame jitter than the causal filter (mean |2nd difference|
+        0.167 vs 0.174 px).
+    frame_start : int or None, default None
+        First video frame to solve, counted from 0 as in the ``frame`` column of landmark and
+        weights files (not given, or −1 in Blender: the take's first). The solved frames keep their
+        true times, so their keys land where the whole take's would.
+    frame_end : int or None, default None
+        Last video frame to solve, inclusive, counted from 0 (not given, or −1 in Blender: the
+        take's last).
+    gaze : bool, default True
+        Solve where the eyes look from the iris centres (MediaPipe's iris points, or the pupil
+        located in the image for dlib), write the eight eyeLook shapes and the Live Link eye angles
+        from it; off: the eyeLook shapes come from the 68 eye points.
     """
 
     jaw_mode: str = "contour"
@@ -186,6 +217,11 @@ class CaptureSettings(TrackerSettings):
     prior_lambda: float | None = None
     actor_calibration: str = "off"
     actor_seconds: float = 5.0
+    smoothing: str = "fixed-interval"
+    smoother_process_noise: float = 3e8
+    frame_start: int | None = None
+    frame_end: int | None = None
+    gaze: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -194,9 +230,19 @@ class CaptureSettings(TrackerSettings):
                                f"got {self.actor_calibration!r}")
         if not self.actor_seconds > 0:
             raise FacecapError(f"actor seconds must be a positive number, got {self.actor_seconds}")
+        if self.smoothing not in SMOOTHINGS:
+            raise FacecapError(f"smoothing must be one of {SMOOTHINGS}, got {self.smoothing!r}")
         if self.detector not in DETECTORS:
             raise FacecapError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         if self.prior_method not in PRIOR_METHODS:
             raise FacecapError(f"prior method must be one of {PRIOR_METHODS}, got {self.prior_method!r}")
         if self.prior_lambda is not None and not self.prior_lambda > 0:
             raise FacecapError(f"the prior weight λ must be a positive number, got {self.prior_lambda}")
+        for name in ("frame_start", "frame_end"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, numbers.Integral) and value >= 0):
+                raise FacecapError(f"{name.replace('_', ' ')} must be a video frame number ≥ 0 "
+                                   f"(counted from 0), got {value!r}")
+        if self.frame_start is not None and self.frame_end is not None and self.frame_end < self.frame_start:
+            raise FacecapError(f"empty frame range: the last frame ({self.frame_end}) comes before the "
+                               f"first ({self.frame_start})")

@@ -42,9 +42,27 @@ def estimate_fps(times: np.ndarray) -> float | None:
 class TakeSource:
     """The landmark frames of one take, as the session consumes them.
 
-    ``frames`` yields ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker
-    smooths them); ``total`` is the frame count (an estimate for some videos; 0 = unknown);
-    ``image_size`` (width, height) and ``fps`` when known; ``label`` names the take in messages.
+    Build one with :meth:`from_track`, :meth:`from_arrays` or :meth:`from_video`.
+
+    Parameters
+    ----------
+    frames : iterable of (int, float, ndarray or None)
+        ``(frame index, time s, points (68, 2) or None)`` — raw landmarks (the tracker smooths them).
+    total : int
+        The frame count (an estimate for some videos; 0 = unknown).
+    image_size : (int, int), optional
+        ``(width, height)`` when known.
+    fps : float, optional
+        The take's frame rate when known.
+    label : str
+        Names the take in messages.
+    eyes : dict of int to ndarray, optional
+        Frame index → iris centres (2, 3) (:mod:`solver.landmarks.eyes`); None when the take has
+        none. For a video it is filled as ``frames`` is iterated (a frame's entry exists once that
+        frame has been yielded), so the frame tuples stay ``(frame, time, points)``.
+    lens_frames : list of int, optional
+        Frames where the performer looks into the lens (the gaze's zero; None: the take's median,
+        :func:`solver.tracking.gaze.calibration_offset`).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -52,6 +70,11 @@ class TakeSource:
     image_size: tuple[int, int] | None = None
     fps: float | None = None
     label: str = "take"
+    #: The first and last frame numbers when known (a video: 0 and its frame count − 1); a frame
+    #: range is checked against it (:meth:`restricted`).
+    span: tuple[int, int] | None = None
+    eyes: dict[int, np.ndarray] | None = None
+    lens_frames: list[int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -63,7 +86,9 @@ class TakeSource:
         check_track(track, label)
         if len(track) and track.lost.all():
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
-        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label)
+        span = (int(track.frames.min()), int(track.frames.max())) if len(track) else None
+        return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span,
+                   track.eyes_by_frame())
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -81,17 +106,82 @@ class TakeSource:
         def gen() -> Iterator[LandmarkFrame]:
             for f, t, p in zip(frames, times, points):
                 yield int(f), float(t), (None if np.isnan(p).any() else p)
-        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label)
+        span = (int(frames.min()), int(frames.max())) if len(frames) else None
+        return cls(gen(), len(points), image_size, fps or estimate_fps(times), label, span)
 
     @classmethod
-    def from_video(cls, path, detector: str = "dlib", aam=None) -> "TakeSource":
-        """A take whose landmarks are detected frame by frame from a video or image folder."""
+    def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True) -> "TakeSource":
+        """A take whose landmarks are detected frame by frame from a video or image folder; with
+        ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib)."""
         from .landmarks.detectors import _load_aam, iter_video_landmarks  # imported only when a video is solved
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
-        return cls(iter_video_landmarks(path, detector=detector, aam=aam), int(reader.frame_count),
-                   (int(reader.width), int(reader.height)), float(reader.fps), str(path))
+        count = int(reader.frame_count)
+        found: dict[int, np.ndarray] | None = {} if eyes else None
+        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks, found), count,
+                   (int(reader.width), int(reader.height)), float(reader.fps), str(path),
+                   (0, count - 1) if count > 0 else None, found)
+
+    def restricted(self, start: int | None = None, end: int | None = None) -> "TakeSource":
+        """The take's frames ``start``–``end`` (video frame numbers, inclusive; None: open end).
+
+        A range that starts past a known frame count is an error now; one that turns out to hold
+        no frame is an error when the take has been read (:meth:`CaptureSession.steps`). Reading
+        stops after ``end``, so the rest of a video is not decoded.
+
+        >>> t = TakeSource.from_arrays(np.zeros((10, 68, 2)), np.arange(10) / 30).restricted(3, 5)
+        >>> [f for f, _, _ in t.frames], t.total
+        ([3, 4, 5], 3)
+        """
+        if start is None and end is None:
+            return self
+        if start is not None and end is not None and end < start:
+            raise FacecapError(f"{self.label}: empty frame range {start}–{end} (the last frame comes "
+                               "before the first)")
+        first, last = self.span if self.span is not None else (None, None)
+        if last is not None and ((start is not None and start > last) or (end is not None and end < first)):
+            raise FacecapError(f"{self.label}: frame range {describe_range(start, end)} is outside the "
+                               f"take (frames {first}–{last})")
+        lo = 0 if start is None else start
+        hi = end if last is None else (last if end is None else min(end, last))
+        if first is not None:
+            lo = max(lo, first)
+        frames = self.frames
+        if isinstance(frames, _VideoFrames):   # a video detects nothing outside the range
+            frames.start, frames.end = lo, hi
+
+        def gen() -> Iterator[LandmarkFrame]:
+            for row in frames:
+                if row[0] < lo:
+                    continue
+                if hi is not None and row[0] > hi:
+                    break          # frames come in order: nothing after the range is read
+                yield row
+        total = (hi - lo + 1) if hi is not None else 0
+        return TakeSource(gen(), total, self.image_size, self.fps, self.label,
+                          (lo, hi) if hi is not None else None, self.eyes, self.lens_frames)
+
+
+class _VideoFrames:
+    """A video's landmark frames, detected when iterated; frames before ``start`` are decoded
+    but not detected, nothing after ``end`` is decoded (:meth:`TakeSource.restricted` sets them)."""
+
+    def __init__(self, path, detector, aam, iterate, eyes_out: dict | None = None) -> None:
+        self.path, self.detector, self.aam, self._iterate = path, detector, aam, iterate
+        self.eyes_out = eyes_out
+        self.start: int | None = None
+        self.end: int | None = None
+
+    def __iter__(self) -> Iterator[LandmarkFrame]:
+        limit = None if self.end is None else self.end + 1
+        return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit,
+                             eyes_out=self.eyes_out)
+
+
+def describe_range(start: int | None, end: int | None) -> str:
+    """``"10–20"``, ``"10–end"``, ``"start–20"``."""
+    return f"{'start' if start is None else start}–{'end' if end is None else end}"
 
 
 def open_video_checked(path):
@@ -104,11 +194,13 @@ def open_video_checked(path):
     return reader
 
 
-def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
-    """Detect landmarks on every frame, as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
-    from .landmarks.io import LandmarkTrack
+def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
+                 start: int | None = None, end: int | None = None, eyes: bool = True):
+    """Detect landmarks (and, with ``eyes``, iris centres) on every frame (or frames
+    ``start``–``end``, inclusive), as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
+    from .landmarks.io import LandmarkTrack, eyes_rows
 
-    take = TakeSource.from_video(video_path, detector, aam)
+    take = TakeSource.from_video(video_path, detector, aam, eyes=eyes).restricted(start, end)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -117,9 +209,14 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1):
         if (i + 1) % chunk == 0:
             yield Progress(i + 1, max(take.total, i + 1), f"detecting frame {f}")
     if not frames:
+        if start is not None or end is not None:
+            raise FacecapError(f"{video_path}: no frame of the video is in the frame range "
+                               f"{describe_range(start, end)}")
         raise InputFileError(f"{video_path}: no frames decoded")
     w, h = take.image_size
-    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path))
+    eye_rows = None if take.eyes is None else eyes_rows(frames, take.eyes)
+    return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path),
+                         eyes=eye_rows)
 
 
 def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:
@@ -139,10 +236,12 @@ def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:
     return check_camera_for_image(camera, image_size, source)
 
 
-def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None):
-    """The prior term of the fit: from a trained prior file with the settings' method and λ, a
-    ridge term without a file when the method is "ridge", else None (no prior)."""
-    from .prior.terms import DEFAULTS, load_prior
+def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None, default: bool = True):
+    """The prior term of the fit: from a trained prior file with the settings' method and λ; without
+    a file, a ridge term when the method is "ridge", else facecap's bundled default prior
+    (:mod:`solver.prior.default`, mapped onto the rig's shape names) unless ``default`` is False
+    (then None: no prior). :func:`solver.prior.default.prior_label` names the choice in one line."""
+    from .prior.terms import DEFAULTS, load_prior, make_prior
 
     settings = settings or CaptureSettings()
     if path:
@@ -154,4 +253,9 @@ def build_prior(rig: Rig, path=None, settings: CaptureSettings | None = None):
 
         lam = settings.prior_lambda
         return RidgePrior(DEFAULTS["ridge"] if lam is None else lam)
+    if default:
+        from .prior.default import default_kde_for
+
+        return make_prior(default_kde_for(list(rig.names), list(rig.regions)), settings.prior_method,
+                          settings.prior_lambda)
     return None

@@ -12,7 +12,8 @@ from solver.session import CaptureSession
 from solver.take import TakeSource, build_prior
 
 from .. import scene_io
-from ..bake import bake_result
+from ..bake import bake_result, driven_warning
+from ..controls import CONTROLS_NAME
 from ..settings import capture_settings
 from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_all, rig_object, why_busy,
                      why_no_clip, why_no_landmark_vertices)
@@ -20,27 +21,37 @@ from .prior import prior_file
 
 
 def take_for_clip(movie, props, reader) -> TakeSource:
-    """The take of a clip: its 68 FaceCap tracks (the user's corrections) when present and wanted,
-    else landmarks detected from the video on the fly."""
+    """The take of a clip: its 68 FaceCap tracks (the user's corrections) and iris tracks when
+    present and wanted, else landmarks (and, with gaze, iris centres) detected from the video."""
     tracks = scene_io.read_landmark_tracks(movie, int(movie.frame_duration)) if props.use_clip_tracks else None
     size = (int(reader.width), int(reader.height))
     if tracks is None:
-        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None)
+        take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None,
+                                     eyes=bool(getattr(props, "gaze", False)))
         take.fps = float(reader.fps)
         return take
     frames, pts = tracks
     times = scene_io.track_times(movie, frames, float(reader.fps))
-    return TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    take = TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    eyes = scene_io.read_iris_tracks(movie, len(frames))
+    if eyes is not None:        # iris centres stored by Detect Landmarks: the solve's gaze
+        take.eyes = {int(f): eyes[i] for i, f in enumerate(frames) if np.isfinite(eyes[i, :, 0]).any()}
+    return take
 
 
 def no_prior_warning(s, has_prior_file: bool) -> str:
-    """Why the solve has no prior (empty when it has one), for the report and the Solve panel."""
+    """Why the solve has no prior (empty when it has one), for the report and the Solve panel.
+    Without a chosen file the bundled default prior is used (see :func:`prior_line`)."""
     if not s.use_prior:
         return "solving without a prior (Use Prior is off): expect noisier weights, wrong in depth"
-    if not has_prior_file and s.prior_method != "ridge":
-        return ("solving without a prior: none is chosen (FaceCap ▸ Prior ▸ Train Prior, or choose a "
-                "prior file): expect noisier weights, wrong in depth")
     return ""
+
+
+def prior_line(s, path: str) -> str:
+    """The one line naming the prior a solve or actor fit uses ("prior: facecap default (…)")."""
+    from solver.prior.default import prior_label
+
+    return prior_label(path or None, s.prior_method, bool(s.use_prior))
 
 
 def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str | None = None) -> StepJob:
@@ -56,18 +67,22 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     path = prior_file(s) if s.use_prior else ""
     prior = build_prior(rig, path, settings) if s.use_prior else None
     warning = no_prior_warning(s, bool(path)) if prior is None else ""
-    if warning and op is not None:
-        op.report({"WARNING"}, warning)
+    if op is not None:
+        op.report({"WARNING"}, warning) if warning else op.report({"INFO"}, prior_line(s, path))
     take = take_for_clip(movie, s, reader)
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)
     replace, interp, head = s.replace_action, s.interpolation, s.head_pose
+    timing, tolerance, controls = s.key_timing, s.key_tolerance, s.key_controls
 
     def finish(result):
         cam_obj = None
         if head != "NONE":
-            cam_obj = scene_io.setup_blender_camera(scene, camera, movie)
-        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie)
+            cam_obj = scene_io.setup_blender_camera(scene, camera, movie, set_scene=s.camera_sets_scene)
+        eyes = [(s.eye_right_object, s.eye_right_bone), (s.eye_left_object, s.eye_left_bone)]
+        out = bake_result(scene, obj, key_names, result, name, replace, interp, head, cam_obj, movie,
+                          timing, tolerance, CONTROLS_NAME if controls else None,
+                          eye_targets=eyes if any(o is not None for o, _ in eyes) else None)
         report = write_quality_beside_blend(result, out["action"].name)
         err = result.mean_reprojection_px
         s.last_error_px = err if np.isfinite(err) else -1.0
@@ -81,8 +96,8 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
                        if result.actor_report is not None else ""))
         if op is not None:
             op.report({"INFO"}, s.status)
-            for line in result.warnings:  # frames rejected, nothing solved, a poor fit
-                op.report({"WARNING"}, line)
+            for line in result.warnings + driven_warning(obj, out["skipped_driven"]):
+                op.report({"WARNING"}, line)  # frames rejected, nothing solved, a poor fit, drivers
         return out
     return StepJob(gen, finish, f"Solving {name}")
 

@@ -24,13 +24,13 @@ import sys
 from pathlib import Path
 
 from ..errors import FacecapError
-from . import add_rig_arguments
+from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("fit-actor", help="an actor-specific rig from the take's landmarks or a neutral scan",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_rig_arguments(p, rig_help="the template rig: OBJ-set folder or rig .npz")
+    add_rig_arguments(p, finds_landmarks=True, rig_help="the template rig: OBJ-set folder or rig .npz")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", help="the take's landmark file (facecap/OpenFace CSV, .pts, JSON)")
     src.add_argument("--scan", help="a neutral 3D scan of the performer (OBJ, any topology and units)")
@@ -39,8 +39,8 @@ def register(subparsers) -> None:
     p.add_argument("--scan-units", help="with --scan: its units (mm, cm, m, in; default: found from the landmarks)")
     p.add_argument("--camera", help="with --landmarks: camera JSON (default: guessed from the image size)")
     prior = p.add_mutually_exclusive_group()
-    prior.add_argument("--prior", help="with --landmarks: trained prior .npz for the weights (recommended; "
-                                       "default: a plain ridge term)")
+    prior.add_argument("--prior", help="with --landmarks: trained prior .npz for the weights (default: facecap's "
+                                       "bundled prior, mapped onto the rig's shape names)")
     prior.add_argument("--no-prior", action="store_true", help="with --landmarks: no weight prior (held "
                                                                "expressions and face shape then trade freely)")
     p.add_argument("--neutral-frames", help="with --landmarks: frames known to be neutral, e.g. '0,12,40' (optional)")
@@ -52,18 +52,26 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _write(rig, out: str) -> str:
+def _is_folder(out: str) -> bool:
+    return out.endswith(("/", "\\")) or Path(out).is_dir()
+
+
+def _write(rig, out: str, plan) -> str:
+    """Write the actor through the run's plan: the .npz, or the whole OBJ set at once."""
     from ..rig import write_obj_set
 
-    if out.endswith(("/", "\\")) or Path(out).is_dir():
-        return str(write_obj_set(rig, out))
-    rig.save(out)
+    if _is_folder(out):
+        return str(write_obj_set(rig, out, where=plan.staged))
+    rig.save(plan.staged(out))
     return out
 
 
 def _from_scan(args, rig):
     from ..actor.scan import actor_from_scan
 
+    from ..actor.scan import check_template_for_scan
+
+    check_template_for_scan(rig, args.rig)
     if not args.scan_landmarks:
         raise FacecapError("--scan needs --scan-landmarks: the scan's 68 iBUG landmarks (.ljson, a JSON "
                            "list of 68 points or of 68 vertex indices)")
@@ -82,30 +90,33 @@ def _from_landmarks(args, rig):
     track = read_landmarks(args.landmarks)
     camera = resolve_camera(args.camera, track.image_size)
     settings = CaptureSettings(jaw_mode=args.jaw_mode)
-    if args.prior:
-        prior = build_prior(rig, args.prior, settings)
-    elif args.no_prior:
-        prior = None
-    else:   # the stable call has no prior flag: a ridge term keeps held expressions in check
-        prior = build_prior(rig, None, CaptureSettings(jaw_mode=args.jaw_mode, prior_method="ridge"))
-        print("fit-actor: no --prior given: the weights are regularised by a plain ridge term; a trained "
-              "prior (--prior PRIOR.npz, 'python -m solver train-prior') tells face shape from held "
-              "expressions better", file=sys.stderr)
+    from ..prior.default import prior_label
+
+    # without --prior: the bundled default prior (mapped onto the rig's names), which tells face shape
+    # from held expressions; a plain ridge let them trade (worse than no calibration, issue 16)
+    prior = None if args.no_prior else build_prior(rig, args.prior, settings)
+    print(f"fit-actor: {prior_label(args.prior, enabled=not args.no_prior)}", file=sys.stdout)
     neutral = parse_frame_list(args.neutral_frames, "--neutral-frames") if args.neutral_frames else None
     return fit_actor_from_landmarks(rig, track, camera, prior, neutral, settings)
 
 
-def _check_out(out: str, inputs: list) -> None:
-    """Before the work: the .npz (or, for an OBJ set, a file in the folder) can be written and
-    replaces no input."""
-    from ..fileio import check_output_path
+def _plan(out: str, inputs: list, names: list[str]):
+    """Before the work: the .npz, or every file of the OBJ set (``neutral.obj``,
+    ``expressions/<shape>.obj``), planned (:class:`~solver.fileio.OutputPlan`): writable,
+    replacing no input, all written together at the end."""
+    from ..fileio import OutputPlan
+    from ..rig import obj_set_paths
 
-    folder = out.endswith(("/", "\\")) or Path(out).is_dir()
-    target = Path(out) / "neutral.obj" if folder else Path(out)
-    check_output_path(target, inputs, "--out", None if folder else (".npz",))
+    plan = OutputPlan(inputs)
+    if not _is_folder(out):
+        plan.add(out, "--out", (".npz",))
+        return plan
     for inp in inputs:
-        if folder and Path(inp).resolve() == Path(out).resolve():
+        if Path(inp).resolve() == Path(out).resolve():
             raise FacecapError(f"--out {out}: is also an input; write the actor rig elsewhere")
+    for path in obj_set_paths(names, out):
+        plan.add(path, "--out (OBJ set)", within=out)
+    return plan
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,12 +124,14 @@ def run(args: argparse.Namespace) -> int:
 
     inputs = [p for p in (args.rig, args.landmark_vertices, args.landmarks, args.scan, args.scan_landmarks,
                           args.camera, args.prior) if p]
-    _check_out(args.out, inputs)
-    rig = load_rig(args.rig, args.landmark_vertices)
+    _plan(args.out, inputs, [])           # the output's folder and name, before the rig is read
+    rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
     if rig.landmark_vertices is None:
         raise FacecapError(f"{args.rig}: the rig has no landmark vertices; pass --landmark-vertices FILE")
+    plan = _plan(args.out, inputs, rig.names)
     actor, report = _from_scan(args, rig) if args.scan else _from_landmarks(args, rig)
-    written = _write(actor, args.out)
+    with plan:
+        written = _write(actor, args.out, plan)
     if not args.quiet:
         print(report.summary(), file=sys.stdout)
         print(f"wrote {written}", file=sys.stdout)

@@ -60,6 +60,8 @@ def test_two_takes_two_rigs(case):
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("facecap: ")]
     assert any("solving" in ln for ln in lines) and any("wrote" in ln for ln in lines)
     assert sum("baked" in ln for ln in lines) == 4
+    # no --prior: the bundled default prior, said once per rig (the batch never solves without one silently)
+    assert sum("prior: facecap default (Live Link Face ROM takes, MIT)" in ln for ln in lines) == 2
     assert out.exists() and not list(out.parent.glob(".*.tmp.blend"))
     bpy.ops.wm.open_mainfile(filepath=str(out))
     from facecap_addon import keyframes
@@ -93,6 +95,14 @@ def _obj_set(tmp_path):
     lmv = tmp_path / "lmv.json"
     lmv.write_text(json.dumps({"idx_to_landmark_verts": list(range(68))}))
     return rig, folder, lmv
+
+
+def test_no_prior_is_explicit_and_said(case, tmp_path):
+    (va, la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object", "FaceA",
+             "--no-prior", "--out", str(tmp_path / "np.blend"))
+    assert r.returncode == 0, r.stderr
+    assert "facecap: FaceA: prior: none (--no-prior)" in r.stdout
 
 
 def test_script_mode_import_rig(case, tmp_path):
@@ -189,6 +199,13 @@ def test_ict_facekit_real_video(tmp_path):
     curves = keyframes.read_shape_key_curves(bpy.data.actions["single_face"])
     assert len(curves) == 53 and all(len(f) == 72 for f, _v in curves.values())
     assert "single_face_head" in bpy.data.actions
+    # gaze (on by default): iris tracks in the clip, the Live Link eye channels on the Action
+    from facecap_addon import scene_io
+
+    eyes = scene_io.read_iris_tracks(bpy.data.movieclips[0], 72)
+    assert eyes is not None and np.isfinite(eyes[:, :, 0]).mean() > 0.9
+    yaw = [fc for fc in keyframes.iter_fcurves(bpy.data.actions["single_face"]) if fc.data_path == '["LeftEyeYaw"]']
+    assert yaw and np.ptp(keyframes.fcurve_keys(yaw[0])[1]) > 0
 
 
 def test_camera_file_passes_through(case, tmp_path):
@@ -203,7 +220,8 @@ def test_camera_file_passes_through(case, tmp_path):
              "--out", str(out))
     assert r.returncode == 0, r.stderr
     bpy.ops.wm.open_mainfile(filepath=str(out))
-    cam = bpy.context.scene.camera
+    cam = next(o for o in bpy.data.objects if o.get("facecap_camera"))   # the dedicated FaceCap camera:
+    assert bpy.context.scene.camera is not cam                            # a user's scene keeps its own
     assert cam.data.lens == pytest.approx(200.0 * 36.0 / 160.0, rel=1e-6)
     assert cam.animation_data.action.name == "a_camera"
 
@@ -262,3 +280,40 @@ def test_fit_actor_conflicting_flags_is_one_error_line(performer_case):
              "--out", str(c["tmp"] / "x.blend"))
     assert r.returncode == 2 and "cannot go with --actor-calibration online" in r.stderr, r.stderr
     assert not (c["tmp"] / "x.blend").exists()
+
+
+def test_frame_range_scene_frames_reduction_and_controls(case):
+    """Issue 17: ``--start/--end`` solve part of the take at its true times, ``--keys-on-scene-frames``
+    keys whole 24 fps scene frames, ``--reduce-keys`` drops keys, ``--controls`` keys the control
+    properties; a range outside the take is one error line."""
+    out = case["tmp"] / "range.blend"
+    (va, la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object",
+             "FaceA", "--start", "2", "--end", "6", "--keys-on-scene-frames", "--reduce-keys", "0.001",
+             "--controls", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "baked 5 frames" in r.stdout
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    from facecap_addon import keyframes
+
+    frames, values = keyframes.read_shape_key_curves(bpy.data.actions["a"])["jawOpen"]
+    true_frames = 1 + np.arange(2, 7) / FPS * 24
+    assert np.all(frames == np.round(frames))                          # whole scene frames
+    assert frames[0] >= np.ceil(true_frames[0]) and frames[-1] <= np.floor(true_frames[-1])
+    ctrl = bpy.data.objects["FaceCap Controls"]
+    props = keyframes.read_fcurves(ctrl.animation_data.action, ctrl)[1]
+    assert "jawOpen" in props and "eyeBlinkLeft" in props            # eyeBlink_L in ARKit spelling
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--landmarks", str(la), "--rig-object",
+             "FaceA", "--start", "50", "--out", str(case["tmp"] / "bad.blend"))
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "outside the take (frames 0–7)" in err[0], r.stderr
+
+
+def test_frame_range_detects_only_those_frames(case):
+    """Without landmark files the batch detects only the frames of ``--start/--end``."""
+    (va, _la), _ = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), "--rig-object", "FaceA", "--start", "2",
+             "--end", "4", "--no-clips", "--out", str(case["tmp"] / "range_detect.blend"))
+    assert r.returncode == 0, r.stderr
+    assert f"{va.name}: 3 frames, face found on 0" in r.stdout       # a gradient video: no face
