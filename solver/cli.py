@@ -42,6 +42,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``python -m solver`` parser with every command module's sub-command."""
     parser = OneLineParser(
         prog="python -m solver",
         description="facecap solver: markerless monocular face capture onto blendshape rigs.",

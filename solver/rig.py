@@ -48,6 +48,23 @@ MAX_COORDINATE = 1e6
 class Rig:
     """A linear blendshape model ``V(α) = neutral + Σ αᵢ deltasᵢ``.
 
+    Parameters
+    ----------
+    neutral : ndarray, shape (V, 3)
+        The rest mesh's vertices (rig units).
+    deltas : ndarray, shape (N, V, 3)
+        Each shape's offset from the neutral.
+    names : list of str
+        The N shape names.
+    landmark_vertices : ndarray, shape (68,), optional
+        Vertex indices of the 68 iBUG landmarks, in iBUG order.
+    regions : list of str, optional
+        "upper"/"lower" per shape (default: from the names).
+    face_indices, face_offsets, vertex_regions
+        Polygons and named vertex sets (see below).
+
+    Notes
+    -----
     Attributes are plain arrays: ``neutral`` (V, 3), ``deltas`` (N, V, 3), ``names`` (N),
     ``landmark_vertices`` (68,) in iBUG order or ``None``, ``regions`` (N) of "upper"/"lower",
     ``face_indices`` + ``face_offsets`` (polygon i uses ``face_indices[face_offsets[i]:face_offsets[i+1]]``),
@@ -483,7 +500,19 @@ def load_rig(path: str | os.PathLike, landmark_vertices: str | os.PathLike | np.
              use_cache: bool = True) -> Rig:
     """Load a rig from an OBJ-set folder or a ``.npz``; optionally attach landmark vertices.
 
-    ``landmark_vertices`` may be a JSON path or an array of 68 indices.
+    Parameters
+    ----------
+    path : str or PathLike
+        An OBJ-set folder (a neutral OBJ plus one OBJ per expression; ICT's ``.obj.xz`` too) or a
+        rig ``.npz`` (:meth:`Rig.save`).
+    landmark_vertices : str, PathLike or ndarray, optional
+        A JSON path or an array of 68 vertex indices.
+    use_cache : bool, default True
+        Reuse the parsed OBJ set from the rig cache (keyed on the files' content).
+
+    Returns
+    -------
+    Rig
     """
     path = Path(path)
     if not path.exists():

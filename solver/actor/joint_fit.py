@@ -52,6 +52,8 @@ class FrameSet:
 
 @dataclass
 class JointResult:
+    """The joint fit's solution: identity coefficients ``z``, the frames it used, energy and
+    reprojection per iteration, the reduced Hessian in ``z`` and the robust pixel-noise estimate."""
     z: np.ndarray
     frames: FrameSet
     energy: list[float]

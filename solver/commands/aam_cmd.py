@@ -22,6 +22,7 @@ you can check and correct their landmarks, then train again with --frames.
 
 
 def register(subparsers) -> None:
+    """Add the ``train-aam`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("train-aam", help="train a performer-specific AAM on checked frames",
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--video", required=True, help="the performer's video (or folder of images)")
@@ -51,6 +52,7 @@ def parse_frames(text: str) -> list[int]:
 
 
 def run(args) -> int:
+    """Run ``python -m solver train-aam`` with the parsed arguments; returns the exit code."""
     from ..landmarks.aam import AAM, select_training_frames
     from ..landmarks.io import read_landmarks
     from ..landmarks.video import open_video

@@ -28,6 +28,7 @@ from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
+    """Add the ``fit-actor`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("fit-actor", help="an actor-specific rig from the take's landmarks or a neutral scan",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_arguments(p, finds_landmarks=True, rig_help="the template rig: OBJ-set folder or rig .npz")
@@ -120,6 +121,7 @@ def _plan(out: str, inputs: list, names: list[str]):
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver fit-actor`` with the parsed arguments; returns the exit code."""
     from ..rig import load_rig
 
     inputs = [p for p in (args.rig, args.landmark_vertices, args.landmarks, args.scan, args.scan_landmarks,

@@ -159,6 +159,8 @@ def take_weights(path: Path, rig) -> tuple[np.ndarray, np.ndarray, np.ndarray, f
 
 
 def make_scene(rig, path: Path, camera, frames: slice = slice(None)) -> Scene:
+    """A closed-loop scene from a Live Link take: its weights driving ``rig`` under a head motion,
+    projected by ``camera`` (frames ``frames``)."""
     W, times, head, _ = take_weights(path, rig)
     W, times, head = W[frames], times[frames], head[frames]
     pivot = rig.neutral[rig.landmark_vertices].astype(np.float64).mean(0)
@@ -170,6 +172,8 @@ def make_scene(rig, path: Path, camera, frames: slice = slice(None)) -> Scene:
 # ================================================================ results
 @dataclass
 class Result:
+    """One method's figures in the bench table (face/depth/mouth errors in cm, weight RMSE,
+    reprojection px, frames/s, lost frames)."""
     name: str
     face: float
     depth: float
@@ -191,6 +195,8 @@ def run_tracker(rig, camera, landmarks: np.ndarray, times: np.ndarray, prior, se
 
 def evaluate(name: str, rig, camera, scene: Scene, noisy: np.ndarray, prior, regions: Regions,
              settings=None) -> Result:
+    """Solve ``noisy`` landmarks of ``scene`` with ``prior`` through the capture session and score it
+    against the truth."""
     W, err, fps, lost = run_tracker(rig, camera, noisy, scene.times, prior, settings)
     face, depth = shape_errors(regions.face_deltas, W, scene.weights)
     mouth, _ = shape_errors(regions.mouth_deltas, W, scene.weights)
@@ -200,6 +206,7 @@ def evaluate(name: str, rig, camera, scene: Scene, noisy: np.ndarray, prior, reg
 
 # ================================================================ training / tuning
 def train_kde(weights: np.ndarray, rig, **params):
+    """A :class:`~solver.prior.kde.KDEPrior` fitted on ``weights`` for ``rig``'s names and regions."""
     from ..prior.kde import KDEPrior
 
     return KDEPrior(**params).fit(weights, rig.names, rig.regions)
@@ -247,6 +254,7 @@ def time_training_50k(train_weights: np.ndarray, rig, n: int = 50_000, seed: int
 
 # ================================================================ report
 def format_table(rows: list[Result]) -> str:
+    """The bench's results as a fixed-width text table."""
     head = (f"{'method':<28}{'face cm':>9}{'depth cm':>10}{'mouth cm':>10}{'w-RMSE':>9}"
             f"{'reproj px':>11}{'fps':>8}")
     lines = [head, "-" * len(head)]
@@ -262,6 +270,7 @@ def _frames(args, n: int) -> slice:
 
 
 def run(args) -> int:
+    """Run ``python -m solver bench`` with the parsed arguments; returns the exit code."""
     from ..paths import shared_data_dir
     from ..prior.terms import FACECAP_DEFAULT, make_prior
 
@@ -340,6 +349,7 @@ def run(args) -> int:
 
 
 def register(subparsers) -> None:
+    """Add the ``bench`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("bench", help="closed-loop benchmark of the priors (ICT rig, Live Link Face takes)",
                               description=__doc__.splitlines()[0])
     p.add_argument("--data", help="shared data folder (default: ../shared/data)")

@@ -30,6 +30,7 @@ def _pattern(text: str) -> tuple[int, int]:
 
 
 def register(subparsers) -> None:
+    """Add the ``calibrate`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("calibrate", help="camera intrinsics from a checkerboard (images or video)",
                               description=__doc__.split("\n\n")[0])
     src = p.add_mutually_exclusive_group(required=True)
@@ -43,6 +44,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver calibrate`` with the parsed arguments; returns the exit code."""
     from ..geometry.camera import calibrate_checkerboard
     from ..fileio import check_output_path
 

@@ -29,6 +29,7 @@ REGIONS = ("face", "mouth", "eyes")
 
 
 def register(subparsers) -> None:
+    """Add the ``evaluate`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("evaluate", help="errors of solved weights against ground-truth weights or meshes",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_arguments(p, rig_help="rig: OBJ-set folder or rig .npz (the one the weights were solved on)", landmark_help="JSON with the rig's 68 landmark vertex indices (for --gt-landmarks)")
@@ -138,6 +139,7 @@ def _fmt(x: float, total: bool = False) -> str:
 
 
 def summary_table(evals) -> str:
+    """Per take: frames, lost frames and the mean/squared error of each region, as a text table."""
     regions = [r for r in REGIONS if r in evals[0].regions]
     head = f"{'take':<22}{'frames':>7}{'lost':>6}" + "".join(f"{r + ' cm':>11}{r + ' cm²':>13}" for r in regions)
     lines = [head, "-" * len(head)]
@@ -152,6 +154,7 @@ def summary_table(evals) -> str:
 
 
 def group_table(evals) -> str:
+    """Errors per expression group (eyes, brows, mouth, …) of each take, as a text table."""
     from ..evaluation.evaluate import group_rows
 
     groups = group_rows(evals[0].expressions or [])
@@ -164,6 +167,7 @@ def group_table(evals) -> str:
 
 
 def frame_table(evals, positions) -> str:
+    """Errors of the chosen frames of each take, as a text table."""
     head = f"{'frame':>7}  {'expression':<18}" + "".join(f"{ev.label[:12] + ' cm':>16}{'cm²':>11}" for ev in evals)
     lines = [head, "-" * len(head)]
     for k in positions:
@@ -224,6 +228,7 @@ def heatmap_rows(evals, rig, positions) -> tuple[list, list[str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver evaluate`` with the parsed arguments; returns the exit code."""
     import time
 
     from ..evaluation.evaluate import default_regions

@@ -28,6 +28,7 @@ dlib' uses dlib's 68-point model trained on the iBUG 300-W data set, which is fo
 
 
 def register(subparsers) -> None:
+    """Add the ``landmarks`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("landmarks", help="68-point landmarks from a video or image "
                                                 "(dlib model: iBUG 300-W, non-commercial use only)",
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -111,6 +112,7 @@ def _check_out(args):
 
 
 def run(args) -> int:
+    """Run ``python -m solver landmarks`` with the parsed arguments; returns the exit code."""
     from ..landmarks.detectors import DlibSource, MediaPipeSource, _load_aam, landmarks_from_image
     from ..landmarks.io import LandmarkTrack, write_landmarks
     from ..landmarks.video import open_video, read_image

@@ -30,6 +30,7 @@ from ..errors import FacecapError, one_line
 
 
 def register(subparsers) -> None:
+    """Add the ``run-manifest`` command to the ``python -m solver`` sub-command parsers."""
     from ..jobs.command import add_arguments
 
     p = subparsers.add_parser("run-manifest", help="many takes × many rigs from a job manifest (resumable; "
@@ -41,6 +42,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver run-manifest`` with the parsed arguments; returns the exit code."""
     from ..jobs.command import run_command
     from ..jobs.runner import PYTHON
 

@@ -19,6 +19,7 @@ from . import add_rig_arguments
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver train-prior`` with the parsed arguments; returns the exit code."""
     from ..fileio import check_output_path
     from ..prior.kde import KDEPrior
     from ..rig import load_rig
@@ -47,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
+    """Add the ``train-prior`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("train-prior", help="learn the KDE weight prior from prior 3D captures",
                               description=__doc__.splitlines()[0])
     add_rig_arguments(p)

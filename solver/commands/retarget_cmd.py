@@ -29,6 +29,7 @@ from ..retarget.livelink import LOST_POLICIES, add_llf_fps_argument
 
 
 def register(subparsers) -> None:
+    """Add the ``retarget`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("retarget", help="apply a solved take onto another rig through a shape mapping",
                               description=__doc__.split("\n\n")[0],
                               formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 2)[2])
@@ -66,6 +67,7 @@ def _target_names(args) -> list[str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver retarget`` with the parsed arguments; returns the exit code."""
     from ..retarget.livelink import head_ypr_from_livelink, read_livelink_csv, write_livelink_csv, write_weights_csv
     from ..retarget.mapping import load_mapping
     from ..retarget.retargeter import retarget_take

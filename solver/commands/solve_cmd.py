@@ -32,6 +32,7 @@ from . import add_rig_arguments, landmark_vertices_arg
 
 
 def register(subparsers) -> None:
+    """Add the ``solve`` command to the ``python -m solver`` sub-command parsers."""
     p = subparsers.add_parser("solve", help="solve blendshape weights + head pose from landmarks or a video",
                               description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_arguments(p, finds_landmarks=True)
@@ -133,6 +134,7 @@ def plan_outputs(args, inputs) -> tuple:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``python -m solver solve`` with the parsed arguments; returns the exit code."""
     from ..session import CaptureSession
     from ..take import resolve_camera
 

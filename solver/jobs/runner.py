@@ -105,10 +105,12 @@ def fingerprint(job: Job, kind: str) -> str:
 
 
 def stamp_path(job: Job, kind: str) -> Path:
+    """Where a job's stamp of ``kind`` lives (beside its outputs)."""
     return job.output_dir / STAMPS[kind]
 
 
 def read_stamp(job: Job, kind: str) -> dict | None:
+    """A job's stamp of ``kind``, or None when there is none or it cannot be read."""
     try:
         return json.loads(stamp_path(job, kind).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -308,6 +310,7 @@ def run_jobs(jobs: list[Job], kind: str, command: Callable[[Job], list[str]], po
 
 
 def summary_line(r: JobRecord) -> str:
+    """One line for the report: a job's status, frames, lost frames, mean reprojection and wall time."""
     if r.status == "failed":
         return f"{r.name}: failed: {r.error}"
     err = "n/a" if r.mean_reprojection_px is None else f"{r.mean_reprojection_px:.2f} px"
@@ -341,6 +344,7 @@ def write_report(records: list[JobRecord], out_dir: Path, kind: str) -> tuple[Pa
 
 
 def report_text(records: list[JobRecord]) -> str:
+    """The short text report of a run: counts per status, frames, lost frames and wall time."""
     counts = {s: sum(r.status == s for r in records) for s in ("done", "skipped", "failed")}
     solved = [r for r in records if r.status != "failed"]
     lines = [f"{len(records)} takes: {counts['done']} solved, {counts['skipped']} skipped (done before), "

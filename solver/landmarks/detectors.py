@@ -217,7 +217,20 @@ SOURCES = {"dlib": DlibSource, "mediapipe": MediaPipeSource, "file": FileSource}
 
 
 def make_source(name: str | LandmarkSource = "dlib", **options) -> LandmarkSource:
-    """A landmark source by name ('dlib', 'mediapipe', 'file' with ``path=``), or pass one through."""
+    """A landmark source by name ('dlib', 'mediapipe', 'file' with ``path=``), or pass one through.
+
+    Parameters
+    ----------
+    name : str or LandmarkSource
+        ``"mediapipe"`` (the default of the capture settings), ``"dlib"`` (non-commercial model),
+        ``"file"``, or a source object, returned as it is.
+    **options
+        Keyword arguments of the source (e.g. ``path=`` for ``"file"``).
+
+    Returns
+    -------
+    LandmarkSource
+    """
     if isinstance(name, LandmarkSource):
         return name
     cls = SOURCES.get(str(name).lower())

@@ -169,7 +169,18 @@ def eyes_rows(frames, eyes: dict[int, np.ndarray]) -> np.ndarray:
 # --------------------------------------------------------------------------------------- reading
 
 def read_landmarks(path: str | os.PathLike) -> LandmarkTrack:
-    """Read a landmark file in any supported format (see module docstring)."""
+    """Read a landmark file in any supported format (see module docstring).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        A facecap or OpenFace CSV, a ``.pts`` or a JSON landmark file.
+
+    Returns
+    -------
+    LandmarkTrack
+        Frames, times and (T, 68, 2) points (NaN rows = lost), checked by :func:`check_track`.
+    """
     path = Path(path)
     text = read_input_text(path, "landmark file")
     stripped = text.lstrip()

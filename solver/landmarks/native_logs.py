@@ -60,6 +60,7 @@ def quiet_native_logs() -> bool:
 
 
 def is_quiet() -> bool:
+    """Whether :func:`quiet_native_logs` has turned the native log lines off for this process."""
     return _state["quiet"]
 
 
@@ -148,6 +149,7 @@ def hold_native_filter() -> bool:
 
 
 def release_native_filter() -> None:
+    """Give back one hold of the stderr filter (:func:`hold_native_filter`); the last one stops it."""
     with _lock:
         _pump["users"] = max(0, _pump["users"] - 1)
         if _pump["users"] == 0:

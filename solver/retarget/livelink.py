@@ -161,6 +161,16 @@ def _cell(text: str, path: Path, line: int, column: str) -> float:
 def read_livelink_csv(path: str | os.PathLike) -> Take:
     """Read a Live Link Face CSV take (or a facecap weights CSV) into a :class:`Take`.
 
+    Parameters
+    ----------
+    path : str or PathLike
+        The CSV file (either spelling of the count column, ``BlendshapeCount`` or ``BlendShapeCount``).
+
+    Returns
+    -------
+    Take
+        Names, weights (T, N), times, head and eye angles.
+
     Raises :class:`InputFileError` naming the file and line for a missing file, a missing
     ``Timecode`` column, a column named twice (ignoring case), rows with the wrong number of cells,
     bad timecodes or non-numeric values. Empty cells are read as NaN.

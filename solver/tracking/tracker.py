@@ -151,10 +151,21 @@ class _ScaledPrior:
 class FaceTracker:
     """Online solver: feed one frame of 68 landmarks at a time with :meth:`step`.
 
-    Parameters: ``rig`` (a :class:`~solver.rig.Rig` with landmark vertices), ``camera``, ``prior``
-    (any object with ``value_grad_hess``; optional ``begin_frame`` — called once per solved frame
-    with the previous frame's weights, or None on the first frame after a (re)start — and
-    ``log_density`` for the diagnostics), ``settings``.
+    Parameters
+    ----------
+    rig : Rig
+        The face rig, with landmark vertices.
+    camera : Camera
+        Intrinsics of the frames.
+    prior : prior term, optional
+        Any object with ``value_grad_hess``; optional ``begin_frame`` (called once per solved frame
+        with the previous frame's weights, or None on the first frame after a (re)start) and
+        ``log_density`` for the diagnostics.
+    settings : TrackerSettings, optional
+        The filters' and the fit's settings.
+
+    Notes
+    -----
     State: ``weights_`` (last solved α), ``rvec_``/``tvec_`` (last pose), ``landmark_filter``,
     ``pose_filter``, ``n_lost_`` (consecutive lost frames), ``landmark_vertices_`` (current 68
     vertex indices; the jaw ones change each frame in "contour" mode).
