@@ -5,7 +5,8 @@
 Trains :class:`solver.prior.kde.KDEPrior` (the defaults of ``python -m solver train-prior``) over ARKit's
 52 shape names on all three MIT-licensed Live Link Face takes in ``DATA/captures/livelinkface``
 (alexdjulin_rom/alex_rom_3.csv, alex_rom_4.csv, jmtechart/*.csv; sources in solver/data/README.md).
-Mean shift is seeded (``random_state=0``), so the same takes give the same prior. Prints the frames,
+Mean shift is seeded (``random_state=0``) and the BLAS runs on one thread (its clusters depend on the
+order sums are taken in), so the same takes give the same prior. Prints the frames,
 clusters, the file's size and a checksum of its arrays.
 """
 
@@ -13,12 +14,15 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):   # before numpy loads
+    os.environ[_var] = "1"
 
 import numpy as np  # noqa: E402
 

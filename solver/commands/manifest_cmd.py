@@ -87,11 +87,14 @@ def solve_job(job, stage: Path) -> dict:
         args = _solve_args(solve_argv(job, spec, weights))
         settings = settings_from_args(args)
         rig = solve_cmd._load_rig(args)
-        prior = solve_cmd._load_prior(args, rig, settings)
+        prior, prior_line = solve_cmd._load_prior(args, rig, settings)
+        print(f"{spec.name}: {prior_line}")
         if take is None:   # read (or detect) the take once for all its rigs
-            take = solve_cmd._take(args, settings)
+            take, take_settings = solve_cmd._take(args, settings)
             take = dataclasses.replace(take, frames=list(take.frames), label=job.name)
             camera = resolve_camera(args.camera, take.image_size)
+        # a landmark file smoothed already is not smoothed again (solve's rule), for every rig
+        settings = dataclasses.replace(settings, smooth_landmarks=take_settings.smooth_landmarks)
         result = CaptureSession(rig, camera, prior, settings).run(take)
         for line in result.warnings:
             print(f"warning: {spec.name}: {one_line(line)}", file=sys.stderr)

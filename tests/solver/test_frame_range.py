@@ -45,7 +45,7 @@ def test_the_range_gives_the_whole_solves_weights_on_its_frames(setup):
 @pytest.mark.parametrize("words, message", [
     (["--start", "8", "--end", "3"], "empty frame range"),
     (["--start", "40"], "outside the take (frames 0–11)"),
-    (["--end", "-2"], "frame number"),
+    (["--end", "-2"], "--end must be a whole number"),
 ])
 def test_a_bad_range_is_one_clear_error(setup, capsys, words, message):
     d, _W = setup

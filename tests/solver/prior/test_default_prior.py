@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -53,11 +55,18 @@ def test_split_subset_and_unknown_shapes():
 
 
 def test_tool_regenerates_the_bundled_file(tmp_path):
-    data = shared_path("captures/livelinkface").parent.parent
-    from tools.make_default_prior import main
+    """The bundled prior is what the tool makes (run as a user runs it: one BLAS thread, which the
+    tool sets itself; mean shift's clusters depend on the summation order)."""
+    import os
+    import subprocess
+    import sys
 
+    data = shared_path("captures/livelinkface").parent.parent
+    root = Path(__file__).resolve().parents[3]
     out = tmp_path / "p.npz"
-    assert main(["--data", str(data), "--out", str(out)]) == 0
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    subprocess.run([sys.executable, str(root / "tools" / "make_default_prior.py"), "--data", str(data),
+                    "--out", str(out)], check=True, env=dict(env, PYTHONPATH=str(root)), capture_output=True)
     a, b = np.load(out), np.load(DEFAULT_PRIOR_FILE)
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:

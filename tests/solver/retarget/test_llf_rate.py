@@ -167,9 +167,8 @@ def test_retarget_writes_a_30fps_take_at_60_unless_told(tmp_path, capsys):
     assert main(["retarget", "--weights", str(src), "--mapping", "llf", "--format", "llf", "--llf-fps", "source",
                  "--out", str(out)]) == 0
     assert read_livelink_csv(out).n_frames == take.n_frames
-    with pytest.raises(SystemExit):
-        main(["retarget", "--weights", str(src), "--mapping", "llf", "--llf-fps", "fast", "--out", str(out)])
-    assert "--llf-fps" in capsys.readouterr().err
+    assert main(["retarget", "--weights", str(src), "--mapping", "llf", "--llf-fps", "fast", "--out", str(out)]) == 2
+    assert "--llf-fps" in capsys.readouterr().err           # one error line (bad flags exit 2)
 
 
 def test_parse_llf_fps():
