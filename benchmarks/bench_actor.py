@@ -1,11 +1,17 @@
 """Actor calibration from video landmarks (:func:`solver.actor.calibration.fit_actor_from_landmarks`).
 
     /work/main/.venv/bin/python benchmarks/bench_actor.py [--frames N] [--seeds 0 1 2 3 4]
-        [--performer-rig actor.npz ...] [--skip-real] [--skip-timing]
+        [--kinds smooth struct own] [--performer-rig actor.npz ...] [--skip-real] [--skip-timing]
 
-1. Closed loop, other people perform. Performers = the ICT rig with its neutral changed by a smooth
-   random field (Gaussian bumps of 2–5 cm radius at random face vertices plus a random affine
-   stretch, rigid part removed, scaled to a mean of 3–8 mm at the landmark vertices), their
+1. Closed loop, other people perform (``solver.evaluation.performers``; ``--kinds``). Performers =
+   the ICT rig with its neutral changed — "smooth": by a smooth random field (Gaussian bumps of
+   2–5 cm radius at random face vertices plus a random affine stretch, scaled to a mean of 3–8 mm
+   at the landmark vertices); "struct": by structured anatomical differences drawn per seed
+   (face width/height/depth, nose length/width/projection, jaw width, chin, cheeks, eye spacing
+   and height, mouth width, lips, brow ridge, and finer expression-like ones: eye opening, mouth
+   corners, lip gap, brow tilt; region masks of 1–1.5 cm fall-off from the landmark vertices,
+   peaks up to 1–1.5 cm); "own": the rig's own face (what calibrating costs when nothing
+   differs); rigid part removed; their
    expressions either kept ("kept") or carried by the field's local Jacobian ("warped": the deltas
    of a face whose shape differs, to first order); ``--performer-rig`` adds given rigs (e.g. ICT
    fitted to the james scan). Each performer is driven by the test take's weights (alex_rom_4,
@@ -37,9 +43,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from solver.commands import bench_cmd as bench  # noqa: E402
+from solver.evaluation.performers import smooth_performer, structured_performer  # noqa: E402
 from solver.actor.calibration import fit_actor_from_landmarks, track_take  # noqa: E402
 from solver.paths import shared_data_dir  # noqa: E402
-from solver.prior.terms import make_prior
+from solver.prior.terms import make_prior  # noqa: E402
 from solver.prior.kde import KDEPrior  # noqa: E402
 from solver.rig import Rig  # noqa: E402
 from solver.tracking.tracker import TrackerSettings  # noqa: E402
@@ -48,46 +55,11 @@ N_NEUTRAL = 100
 
 
 # ------------------------------------------------------------------ synthetic performers
-def random_performer(rig: Rig, face: np.ndarray, seed: int, mean_mm: float, warp: bool,
-                     n_bumps: int = 12, n_detail: int = 8) -> tuple[Rig, float]:
-    """(performer rig, mean landmark offset in cm): a smooth random change of the neutral.
-
-    ``n_bumps`` Gaussian bumps of 2–5 cm radius and ``n_detail`` of 1–1.5 cm (half the amplitude:
-    mouth width, lip and eye shape) at random face vertices, plus a random symmetric stretch."""
-    from solver.geometry.align import umeyama
-
-    rng = np.random.default_rng(seed)
-    X = rig.neutral.astype(np.float64)
-    lm = rig.landmark_vertices
-    centres = np.vstack([X[rng.choice(face, n_bumps)], X[lm[rng.choice(68, n_detail)]]])
-    radii = np.concatenate([rng.uniform(2.0, 5.0, n_bumps), rng.uniform(1.0, 1.5, n_detail)])
-    amps = rng.normal(size=(n_bumps + n_detail, 3)) * np.r_[np.ones(n_bumps), 0.5 * np.ones(n_detail)][:, None]
-    A = rng.normal(0, 0.04, (3, 3))
-    A = 0.5 * (A + A.T)                               # a stretch, not a rotation
-    c0 = X[lm].mean(0)
-
-    def field(P):
-        d = P[:, None, :] - centres[None]
-        g = np.exp(-(d ** 2).sum(2) / (2 * radii ** 2))                       # (n, K)
-        delta = g @ amps + (P - c0) @ A.T
-        jac = np.einsum("kc,nk,nkd->ncd", amps, -g / radii ** 2, d) + A   # d delta_c / d x_d
-        return delta, jac
-
-    delta, jac = np.zeros_like(X), np.zeros((len(X), 3, 3))
-    for a in range(0, len(X), 4096):
-        delta[a:a + 4096], jac[a:a + 4096] = field(X[a:a + 4096])
-    _, R, t = umeyama(X[lm], X[lm] + delta[lm], with_scale=False)  # remove the rigid part (pose)
-    Y = (X + delta - t) @ R
-    jac = np.einsum("dc,nde->nce", R, np.eye(3) + jac) - np.eye(3)     # d Y / d X − I
-    off = Y - X
-    scale = mean_mm / 10.0 / np.linalg.norm(off[lm], axis=1).mean()
-    off *= scale
-    jac *= scale
-    deltas = rig.deltas
-    if warp:
-        deltas = np.einsum("vcd,nvd->nvc", np.eye(3) + jac, rig.deltas.astype(np.float64))
-    perf = Rig(X + off, deltas, list(rig.names), lm, list(rig.regions), rig.face_indices, rig.face_offsets)
-    return perf, float(np.linalg.norm(off[lm], axis=1).mean())
+def random_performer(rig: Rig, face: np.ndarray, seed: int, mean_mm: float, warp: bool) -> tuple[Rig, float]:
+    """(performer rig, mean landmark offset in cm): a smooth random change of the neutral
+    (:func:`solver.evaluation.performers.smooth_performer`)."""
+    p = smooth_performer(rig, face, seed, mean_mm / 10.0, warp)
+    return p.rig, p.offset_mean
 
 
 # ------------------------------------------------------------------ metrics
@@ -129,7 +101,13 @@ def _load_transfer(spec: str | None):
 
 
 def run_tracker(rig, camera, landmarks, times, prior, settings):
-    W, err, fps, lost = bench.run_tracker(rig, camera, landmarks, times, prior, settings)
+    """The capture session's online solve (``settings``: the TrackerSettings the fit uses)."""
+    import dataclasses
+
+    from solver.settings import CaptureSettings
+
+    cs = CaptureSettings(**dataclasses.asdict(settings)) if isinstance(settings, TrackerSettings) else settings
+    W, err, fps, lost = bench.run_tracker(rig, camera, landmarks, times, prior, cs)
     return W, float(np.nanmean(err)), fps
 
 
@@ -144,10 +122,17 @@ def closed_loop(args, data: Path, rig: Rig, camera, prior, face: np.ndarray) -> 
     performers = []
     mags = np.linspace(3.0, 8.0, len(args.seeds)) if len(args.seeds) > 1 else [5.0] * len(args.seeds)
     transfer = _load_transfer(args.expression_transfer)
-    for seed, mm in zip(args.seeds, mags):
-        for warp in args.deltas:
-            perf, mag = random_performer(rig, face, seed, mm, warp == "warped")
-            performers.append((f"seed {seed} {warp}", perf, mag))
+    if "own" in args.kinds:   # the rig's own face: what calibrating a face that needs none costs
+        performers.append(("own face kept", rig, 0.0))
+    for kind in (k for k in args.kinds if k != "own"):
+        for seed, mm in zip(args.seeds, mags):
+            for warp in args.deltas:
+                if kind == "smooth":
+                    perf, mag = random_performer(rig, face, seed, mm, warp == "warped")
+                else:
+                    p = structured_performer(rig, seed, warp == "warped")
+                    perf, mag = p.rig, p.offset_mean
+                performers.append((f"{kind[:6]} {seed} {warp}", perf, mag))
     for path in args.performer_rig or []:
         perf = Rig.load(path).with_landmarks(rig.landmark_vertices)
         d = perf.neutral[rig.landmark_vertices] - rig.neutral[rig.landmark_vertices]
@@ -160,7 +145,7 @@ def closed_loop(args, data: Path, rig: Rig, camera, prior, face: np.ndarray) -> 
         t0 = time.perf_counter()
         actor, report = fit_actor_from_landmarks(rig, noisy, camera, prior, settings=settings, times=times)
         fit_s = time.perf_counter() - t0
-        row = dict(name=name, offset_mm=10 * mag, fit_s=fit_s, report=report)
+        row = dict(name=name, kind=name.split()[0], offset_mm=10 * mag, fit_s=fit_s, report=report)
         solves = [("a", rig), ("b", actor), ("c", perf)]
         if args.given_neutral:
             # (b+n): the take's most neutral frames given as neutral (their true weights are the
@@ -207,7 +192,22 @@ def print_row(r: dict, flush: bool = False) -> None:
 
 
 def summary(rows: list[dict]) -> None:
+    kinds = sorted({r.get("kind", "") for r in rows})
+    if len(kinds) > 1:
+        for kind in kinds:
+            print(f"-- {kind} performers")
+            _summary([r for r in rows if r.get("kind", "") == kind])
+        print("-- all other people (the rig's own face left out)")
+    _summary([r for r in rows if r.get("kind", "") != "own"])
+
+
+def _summary(rows: list[dict]) -> None:
     if not rows:
+        return
+    if all(r.get("kind") == "own" for r in rows):
+        a, b = np.mean([r["a"]["face"] for r in rows]), np.mean([r["b"]["face"] for r in rows])
+        print(f"{'mean':<27}{a:>8.4f}{b:>8.4f}{'':>8}{100 * (b - a) / a:>+7.0f}%   (what calibrating costs "
+              "when the performer has the rig's face)")
         return
     a = np.mean([r["a"]["face"] for r in rows])
     b = np.mean([r["b"]["face"] for r in rows])
@@ -221,7 +221,7 @@ def summary(rows: list[dict]) -> None:
           f"b {np.mean([r['b']['neutral'] for r in rows]):.3f} (floor c "
           f"{np.mean([r['c']['neutral'] for r in rows]):.3f}, true {rows[0]['true_neutral']:.3f})")
     worst = min(100 * (r["a"]["face"] - r["b"]["face"]) / r["a"]["face"] for r in rows)
-    print("target (b) ≥ 40 % below (a): " + ("met" if b <= 0.6 * a else "NOT met")
+    print("target (b) ≥ 50 % below (a): " + ("met" if b <= 0.5 * a else "NOT met")
           + f" on the mean ({100 * (a - b) / a:.0f} %); smallest cut of one performer {worst:.0f} %")
 
 
@@ -295,6 +295,10 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=0, help="use the first N frames of the test take (0 = all)")
     ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2, 3, 4],
                     help="synthetic performers (none: only --performer-rig)")
+    ap.add_argument("--kinds", nargs="+", default=["smooth", "struct", "own"],
+                    choices=["smooth", "struct", "own"],
+                    help="synthetic performers: smooth random fields, structured anatomical differences "
+                         "(solver.evaluation.performers), the rig's own face")
     ap.add_argument("--deltas", nargs="+", default=["kept", "warped"], choices=["kept", "warped"])
     ap.add_argument("--sigma", type=float, default=2.0, help="landmark noise σ, px (default 2)")
     ap.add_argument("--performer-rig", nargs="*", help="extra performer rigs (.npz, same topology), "
