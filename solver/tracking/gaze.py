@@ -393,6 +393,26 @@ def gaze_from_livelink(eye_ypr: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([-e[:, 3], e[:, 4]], axis=1), np.stack([-e[:, 0], e[:, 1]], axis=1)], axis=1)
 
 
+def open_eyed_frames(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """The frames whose eyes are at least as open as the take's median (both eye aspect ratios),
+    the default "looking into the lens" set: a lid that comes down (a blink starting, a squint, a
+    frown) covers the top of the iris, so its detected centre, and the gaze read from it, sinks;
+    a median over every frame then puts the zero too low and the open-eyed frames read as looking
+    up. None when the take has no landmarks to tell (then every frame counts)."""
+    from ..landmarks.eyes import EYE_POINTS, eye_aspect_ratio
+
+    if landmarks is None or len(landmarks) == 0:
+        return None
+    ear = np.full(len(landmarks), np.nan)
+    for k in np.flatnonzero(~np.asarray(lost, bool)):
+        pts = landmarks[k]
+        if np.isfinite(pts).all():
+            ear[k] = min(eye_aspect_ratio(pts[idx]) for idx in EYE_POINTS)
+    if not np.isfinite(ear).any():
+        return None
+    return np.isfinite(ear) & (ear >= np.nanmedian(ear))
+
+
 def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None) -> str | None:
     """Solve the take's gaze into ``result`` (a :class:`~solver.result.TakeResult`): sets
     ``result.gaze`` (T, 2, 2) calibrated, smoothed yaw/pitch and writes the rig's eyeLook shapes
@@ -400,7 +420,7 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
 
     ``eyes`` maps frame indices to iris centres (``TakeSource.eyes``); ``rig`` gives the eyeball
     model (the actor's rig when one was fitted); ``lens_frames`` are frame indices where the
-    performer looks into the lens (None: the take's median). Returns a one-line warning when the
+    performer looks into the lens (None: the median of the open-eyed frames, :func:`open_eyed_frames`). Returns a one-line warning when the
     take has no usable iris centre, else None.
     """
     T = result.n_frames
@@ -415,7 +435,7 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     raw = raw_gaze(EyeModel.from_rig(rig), E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
     if not np.isfinite(raw[:, :, 0]).any():
         return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"
-    mask = None
+    mask = open_eyed_frames(result.landmarks, result.lost)
     if lens_frames is not None:
         mask = np.isin(result.frames, np.asarray(list(lens_frames), np.int64))
         if not np.isfinite(raw[mask, :, 0]).any():
