@@ -54,6 +54,15 @@ def test_split_subset_and_unknown_shapes():
         assert np.isfinite(E) and np.isfinite(g).all() and np.isfinite(H).all()
 
 
+#: The libraries the bundled prior was built with (tools/make_default_prior.py on Python 3.11):
+#: mean shift's clusters depend on the order sums are taken in, so another BLAS/LAPACK build (numpy 2
+#: on Python 3.13) makes a prior that is equally good but not equal.
+BUILT_WITH_NUMPY_MAJOR = "1"
+
+
+@pytest.mark.skipif(np.__version__.split(".")[0] != BUILT_WITH_NUMPY_MAJOR,
+                    reason="the bundled prior was built with numpy 1.x (Python 3.11); other BLAS builds "
+                           "cluster differently, so equality is checked only there")
 def test_tool_regenerates_the_bundled_file(tmp_path):
     """The bundled prior is what the tool makes (run as a user runs it: one BLAS thread, which the
     tool sets itself; mean shift's clusters depend on the summation order)."""
