@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import FacecapError
 from ..fileio import atomic_write_bytes
-from ..geometry.meshes import polygon_edges
+from ..geometry.meshes import connected_components, polygon_edges, triangulate
 from ..landmarks.video import open_video
 
 # Landmark groups drawn in the overlay: (first, last, closed, BGR colour)
@@ -143,7 +143,19 @@ def outline_edges(rig, verts_cam: np.ndarray) -> np.ndarray:
     total = np.bincount(inverse, minlength=len(edges))
     silhouette = (front > 0) & (front < total)
     border = (total == 1) & (front == 1)
-    return edges[silhouette | border]
+    return face_part(rig, edges[silhouette | border])
+
+
+def face_part(rig, edges: np.ndarray) -> np.ndarray:
+    """The ``edges`` of the mesh part(s) that hold the landmark vertices (the face's skin). Without
+    hidden-line removal the other parts — eyeballs, teeth, the mouth socket of a rig like ICT-FaceKit —
+    would draw their borders through the face; a rig without landmark vertices keeps every edge."""
+    lv = rig.landmark_vertices
+    if lv is None or len(edges) == 0:
+        return edges
+    label = connected_components(triangulate(rig.face_indices, rig.face_offsets), rig.n_vertices)
+    keep = np.isin(label, label[np.asarray(lv)])
+    return edges[keep[edges[:, 0]] & keep[edges[:, 1]]]
 
 
 def _polyline(img, points: np.ndarray, closed: bool, colour, thickness: int = 1) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from solver.geometry.meshes import polygon_edges
 from solver.evaluation.figures import cell_caption, mesh_edges, outline_edges, render_overlay
 from solver.geometry.camera import Camera
 from solver.rig import Rig
@@ -57,3 +58,20 @@ def test_captions_print_the_true_weights_beside_the_solved_ones():
         "#12  1.2px", "jawOpen .52 (true .55)  mouthSmileLeft .31 (true .40)  eyeBlinkLeft .05 (true .00)"]
     assert cell_caption(12, False, 1.234, names, solved, n_top=2) == ["#12  1.2px  jawOpen .52  mouthSmileLeft .31"]
     assert cell_caption(3, True, np.nan, names, solved, truth) == ["#3  LOST"]
+
+
+def test_outline_keeps_only_the_part_that_holds_the_landmarks():
+    """A second, separate sheet (an eyeball, teeth) draws no border through the face."""
+    from solver.rig import Rig
+
+    face = np.array([[0, 0, 50], [1, 0, 50], [1, 1, 50], [0, 1, 50]], float)
+    inner = face * [0.2, 0.2, 1] + [0.4, 0.4, 0.5]
+    rig = Rig(np.vstack([face, inner]), np.zeros((0, 8, 3)), [],
+              face_indices=np.array([0, 3, 2, 1, 4, 7, 6, 5], np.int32), face_offsets=np.array([0, 4, 8], np.int32))
+    cam = rig.neutral.copy()
+    assert len(outline_edges(rig, cam)) == 8               # no landmarks: both sheets' borders
+    rig.landmark_vertices = np.arange(4)                   # the face sheet holds the landmarks
+    all_borders = np.unique(np.sort(polygon_edges(rig.face_indices, rig.face_offsets), axis=1), axis=0)
+    edges = outline_edges(rig, cam)
+    assert 0 < len(edges) < len(all_borders)
+    assert edges.max() < 4                                  # only the face sheet's own border
