@@ -59,11 +59,6 @@ def quiet_native_logs() -> bool:
     return True
 
 
-def is_quiet() -> bool:
-    """Whether :func:`quiet_native_logs` has turned the native log lines off for this process."""
-    return _state["quiet"]
-
-
 def quiet_python_logging() -> None:
     """absl's Python logging (imported by MediaPipe) to errors only, when quiet."""
     absl_logging = sys.modules.get("absl.logging")
@@ -162,13 +157,3 @@ def _stop_pump() -> None:
         if pump is not None:
             pump.stop()
 
-
-@contextlib.contextmanager
-def filtered_native_stderr():
-    """The block with :func:`hold_native_filter` held."""
-    held = hold_native_filter()
-    try:
-        yield
-    finally:
-        if held:
-            release_native_filter()
