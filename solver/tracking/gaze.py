@@ -432,19 +432,22 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     E = eyes_rows(result.frames, eyes)
     # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected
     # corners added their noise (bench_online's gaze scene: 3.3° → 5.6° raw error at σ = 2 px)
-    raw = raw_gaze(EyeModel.from_rig(rig), E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
+    def solve(model: EyeModel) -> np.ndarray:
+        return raw_gaze(model, E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
+
+    model = EyeModel.from_rig(rig)
+    raw = solve(model)
     if not np.isfinite(raw[:, :, 0]).any():
         return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"
-    mask = open_eyed_frames(result.landmarks, result.lost)
-    if lens_frames is not None:
+    if lens_frames is None:
+        mask = open_eyed_frames(result.landmarks, result.lost)
+    else:
         mask = np.isin(result.frames, np.asarray(list(lens_frames), np.int64))
         if not np.isfinite(raw[mask, :, 0]).any():
             shown = ", ".join(map(str, list(lens_frames)[:5]))
             raise FacecapError(f"{result.label}: none of the frames marked as looking into the lens ({shown}) "
                                "has an iris centre; mark frames where the eyes are open and the face is tracked")
-    model = EyeModel.from_rig(rig)
-    model, raw = calibrate_model(model, raw, mask, lambda m: raw_gaze(m, E, None, result.rvecs, result.tvecs,
-                                                                   result.camera.K, result.lost))
+    model, raw = calibrate_model(model, raw, mask, solve)
     offset = calibration_offset(raw, mask)
     fps = result.settings.fps if result.settings is not None else 30.0
     result.gaze = smooth_gaze(raw[:, :, :2] - offset, E[:, :, 2], result.times, fps)
