@@ -46,11 +46,9 @@ class FaceBoxFallback:
     def __init__(self, use_cnn: bool = True, hog_interval: int = 10, cnn_interval: int = 150) -> None:
         self.use_cnn, self.hog_interval, self.cnn_interval = use_cnn, int(hog_interval), int(cnn_interval)
         self._last_hog = -10 ** 9
-        self._lost_from: int | None = None
         self._hog = self._cnn = None
         self._mesh = None
         self._last_cnn = -10 ** 9
-        self.available = True
         self.counts = {"fallback_hog": 0, "fallback_cnn": 0, "fallback_found": 0}
 
     # ------------------------------------------------------------------ boxes
@@ -58,7 +56,6 @@ class FaceBoxFallback:
         try:
             import dlib
         except ImportError:
-            self.available = False
             return None
         return dlib
 
