@@ -302,7 +302,7 @@ class FaceTracker:
         jaw = c.landmark_ids
         if np.array_equal(new_idx, self.landmark_vertices_[jaw]):
             return
-        _, neutral, deltas, _ = self._basis_cache if self._basis_cache else (None, *self._basis())
+        neutral, deltas, _ = self._basis()
         neutral, deltas = neutral.copy(), deltas.copy()
         neutral[jaw], deltas[:, jaw] = c.neutral_[slots], c.deltas_[:, slots]
         self.landmark_vertices_ = self.landmark_vertices_.copy()
