@@ -33,7 +33,8 @@ lost or wrong iris cannot make the two eyes fly apart.
 **Calibration** (:func:`calibrate_model`, then :func:`calibration_offset`): looking into the lens
 is the reference. Per performer the eyeballs are moved, then a constant per eye and angle is chosen so that the frames where the performer looks into
 the lens get the lens's own direction from each eye (for a face squarely in front of the camera ≈ 0):
-by default the take's median (most takes look at the lens most of the time), or frames the user marks.
+by default the median of the take's open-eyed frames (:func:`open_eyed_frames`; most takes look at
+the lens most of the time), or frames the user marks.
 
 **eyeLook weights** (:func:`eyelook_weights`): linear in the angle, clipped to 0..1, with weight 1
 at :data:`EYELOOK_FULL_DEG` — the scale measured on the shared iPhone (ARKit) takes
