@@ -64,7 +64,8 @@ LIVELINK_COLUMNS = ["Timecode", COUNT_COLUMN, *LIVELINK_SHAPES, *HEAD_COLUMNS, *
 #: rate, at which every known consumer plays the rows (one row per 1/60 s, timecodes unread).
 LLF_FPS = 60.0
 LLF_FPS_HELP = ("rows per second of the Live Link Face file: a number, or 'source' for the take's own "
-                f"rate (default {LLF_FPS:g}, the app's rate, at which Live Link players stream rows)")
+                f"rate (default {LLF_FPS:g}, the app's rate, at which Live Link players stream rows); "
+                "only a Live Link Face output uses it (no effect on the rig layout)")
 LOST_POLICIES = ("hold", "interpolate", "zero", "drop")
 _COUNT_COLUMNS = {"blendshapecount"}  # lower-cased; covers BlendShapeCount and BlendshapeCount
 _NON_SHAPE = {c.lower() for c in HEAD_COLUMNS + EYE_COLUMNS} | _COUNT_COLUMNS | {"timecode", "frame"}
