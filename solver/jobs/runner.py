@@ -117,11 +117,14 @@ def read_stamp(job: Job, kind: str) -> dict | None:
         return None
 
 
-def is_current(job: Job, kind: str, fp: str) -> bool:
-    """A ``done`` stamp with this fingerprint and every output it lists present."""
+def skipped_record(job: Job, kind: str, fp: str) -> JobRecord | None:
+    """The job's stamped record, marked ``skipped``, when it is current: a ``done`` stamp with this
+    fingerprint and every output it lists present; else None (the stamp is read once)."""
     stamp = read_stamp(job, kind)
-    return (stamp is not None and stamp.get("status") == "done" and stamp.get("fingerprint") == fp
-            and all((job.output_dir / name).is_file() for name in stamp.get("record", {}).get("outputs", [])))
+    if (stamp is not None and stamp.get("status") == "done" and stamp.get("fingerprint") == fp
+            and all((job.output_dir / name).is_file() for name in stamp.get("record", {}).get("outputs", []))):
+        return _skipped(JobRecord.from_dict(stamp["record"]))
+    return None
 
 
 def remove_stale_stages(job: Job) -> None:
@@ -150,8 +153,9 @@ def run_job(job: Job, kind: str, solve: Callable[[Job, Path], dict], force: bool
     import socket
 
     fp = fingerprint(job, kind)
-    if not force and is_current(job, kind, fp):
-        return _skipped(JobRecord.from_dict(read_stamp(job, kind)["record"]))
+    current = None if force else skipped_record(job, kind, fp)
+    if current is not None:
+        return current
     t0 = time.perf_counter()
     host = f"{socket.gethostname()}:{os.getppid()}"
     try:
@@ -290,8 +294,9 @@ def run_jobs(jobs: list[Job], kind: str, command: Callable[[Job], list[str]], po
     records: dict[str, JobRecord] = {}
     futures = {}
     for job in jobs:
-        if not force and is_current(job, kind, fingerprint(job, kind)):
-            records[job.name] = _skipped(JobRecord.from_dict(read_stamp(job, kind)["record"]))
+        current = None if force else skipped_record(job, kind, fingerprint(job, kind))
+        if current is not None:
+            records[job.name] = current
             continue
         remove_stale_stages(job)
         futures[pool.submit(launch_job, command(job), job.name, key=f"facecap-{kind}-{job.name}-{os.urandom(4).hex()}")] = job
