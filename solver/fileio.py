@@ -333,7 +333,6 @@ class OutputPlan:
     def __init__(self, inputs: Iterable = ()) -> None:
         self.inputs = [os.fspath(p) for p in inputs if p not in (None, "")]
         self.outputs: list[Path] = []
-        self._what: dict[Path, str] = {}
         self._stages: dict[Path, Path] = {}     # target folder → its staging folder
         self._made: list[Path] = []             # folders the plan created (removed if left empty)
         self._probed: set[Path] = set()
@@ -354,13 +353,12 @@ class OutputPlan:
         self._probed.add(folder)        # one probe write per folder (an OBJ set has dozens of files)
         target = Path(os.path.abspath(checked))
         self.outputs.append(target)
-        self._what[target] = what
         return target
 
     def staged(self, path) -> Path:
         """Where to write the planned output ``path`` inside the ``with`` block."""
         target = Path(os.path.abspath(path))
-        if target not in self._what:
+        if target not in self.outputs:
             raise KeyError(f"{path} is not a planned output")
         folder = target.parent
         if folder not in self._stages:
