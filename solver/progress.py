@@ -4,9 +4,8 @@ A *step generator* yields :class:`Progress` and returns its result (``StopIterat
 :func:`run_steps` drives one to the end, Blender's modal operators a few steps per timer tick, and
 closing it half-way (cancel) leaves no trace. :class:`Cancelled` says the user stopped it.
 
-A long plain function instead takes an optional ``progress(fraction 0..1, message)`` callback.
-
-A long function takes an optional ``progress`` keyword and calls it at natural step boundaries
+A long plain function instead takes an optional ``progress(fraction 0..1, message)`` keyword
+and calls it at natural step boundaries
 (a tracker pass every few frames, a joint iteration, an NRICP stiffness step, a transferred
 shape). A caller may raise from the callback to stop the work (the add-on's worker thread raises
 :class:`Cancelled` there); the callback never changes results.
