@@ -86,11 +86,11 @@ def solve_job(job, stage: Path) -> dict:
         weights = Path(stage) / f"{spec.name}.csv"
         args = _solve_args(solve_argv(job, spec, weights))
         settings = settings_from_args(args)
-        rig = solve_cmd._load_rig(args)
-        prior, prior_line = solve_cmd._load_prior(args, rig, settings)
+        rig = solve_cmd.load_rig_from_args(args)
+        prior, prior_line = solve_cmd.load_prior_from_args(args, rig, settings)
         print(f"{spec.name}: {prior_line}")
         if take is None:   # read (or detect) the take once for all its rigs
-            take, take_settings = solve_cmd._take(args, settings)
+            take, take_settings = solve_cmd.take_from_args(args, settings)
             take = dataclasses.replace(take, frames=list(take.frames), label=job.name)
             camera = resolve_camera(args.camera, take.image_size)
         # a landmark file smoothed already is not smoothed again (solve's rule), for every rig

@@ -65,9 +65,9 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _load_rig(args):
+def load_rig_from_args(args):
+    """The ``--rig`` (with its landmark vertices), checked for solving (also each manifest job's rigs)."""
     from ..rig import load_rig
-
     from ..validate import check_rig_for_solving
 
     rig = load_rig(args.rig, landmark_vertices_arg(args, args.quiet))   # e.g. ICT's vertex_indices.json
@@ -75,7 +75,7 @@ def _load_rig(args):
     return rig
 
 
-def _load_prior(args, rig, settings):
+def load_prior_from_args(args, rig, settings):
     """The prior term for the fit (None with --no-prior) and the one line that names it: without
     --prior, facecap's bundled default prior (solver.prior.default), mapped onto the rig's shapes."""
     from ..prior.default import prior_label
@@ -92,15 +92,14 @@ def _load_prior(args, rig, settings):
     return build_prior(rig, args.prior, settings), prior_label(args.prior, settings.prior_method)
 
 
-def _take(args, settings):
+def take_from_args(args, settings):
     """The take, and the settings to solve it with: a landmark file that ``landmarks --smooth``
     already smoothed is not smoothed again (one line says so)."""
     import dataclasses
 
     from ..landmarks.io import read_landmarks
-    from ..take import TakeSource
-
     from ..options import parse_frame_list
+    from ..take import TakeSource
 
     if args.landmarks:
         track = read_landmarks(args.landmarks)
@@ -144,11 +143,11 @@ def run(args: argparse.Namespace) -> int:
         raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
                            "add one, or fit an actor with 'python -m solver fit-actor'")
     plan, out, actor_out = plan_outputs(args, inputs)
-    rig = _load_rig(args)
-    prior, label = _load_prior(args, rig, settings)
+    rig = load_rig_from_args(args)
+    prior, label = load_prior_from_args(args, rig, settings)
     if not args.quiet:
         print(label, file=sys.stdout)
-    take, settings = _take(args, settings)
+    take, settings = take_from_args(args, settings)
     camera = resolve_camera(args.camera, take.image_size)
     result = CaptureSession(rig, camera, prior, settings).run(take)
     with plan:   # every output renamed into place together, or none
