@@ -157,30 +157,18 @@ def test_error_wrong_columns(tmp_path):
         read_landmarks(path)
 
 
-def test_error_unknown_header(tmp_path):
-    path = tmp_path / "x.csv"
-    path.write_text("a,b,c\n1,2,3\n")
-    with pytest.raises(InputFileError, match="unrecognised CSV header"):
-        read_landmarks(path)
-
-
-def test_error_pts_wrong_count(tmp_path):
-    path = tmp_path / "x.pts"
-    path.write_text("version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\n}\n")
-    with pytest.raises(InputFileError, match="3 points, expected 68"):
-        read_landmarks(path)
-    path.write_text("version: 1\nn_points: 68\n{\n1 2\n3 x\n")
-    with pytest.raises(InputFileError, match=r"line 5: column 'y' is not a number"):
-        read_landmarks(path)
-
-
-def test_error_json(tmp_path):
-    path = tmp_path / "x.json"
-    path.write_text('{"frames": [\n{"frame": 0 "time": 0}]}\n')
-    with pytest.raises(InputFileError, match="line 2: invalid JSON"):
-        read_landmarks(path)
-    path.write_text(json.dumps({"frames": [{"frame": 0, "time": 0, "points": [[1, 2]] * 5}]}))
-    with pytest.raises(InputFileError, match=r"shape \(5, 2\), expected \(68, 2\)"):
+@pytest.mark.parametrize("name, text, message", [
+    ("x.csv", "a,b,c\n1,2,3\n", "unrecognised CSV header"),
+    ("x.pts", "version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\n}\n", "3 points, expected 68"),
+    ("x.pts", "version: 1\nn_points: 68\n{\n1 2\n3 x\n", r"line 5: column 'y' is not a number"),
+    ("x.json", '{"frames": [\n{"frame": 0 "time": 0}]}\n', "line 2: invalid JSON"),
+    ("x.json", json.dumps({"frames": [{"frame": 0, "time": 0, "points": [[1, 2]] * 5}]}),
+     r"shape \(5, 2\), expected \(68, 2\)"),
+])
+def test_error_malformed_file(tmp_path, name, text, message):
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(InputFileError, match=message):
         read_landmarks(path)
 
 
