@@ -29,10 +29,12 @@ import numpy as np
 
 from ..errors import FacecapError, InputFileError
 from ..fileio import atomic_path
+from ..landmarks.eyes import EYE_POINTS
 from .synth_video import expression_frames
 
-#: iBUG indices of each eye's lid contour: the performer's right eye (image left), then the left.
-LID_CONTOURS = ((36, 37, 38, 39, 40, 41), (42, 43, 44, 45, 46, 47))
+#: iBUG indices of each eye's lid contour: the performer's right eye (image left), then the left
+#: (the landmarks stage's table).
+LID_CONTOURS = EYE_POINTS
 #: Iris-centre displacement radius as a fraction of the eye's corner-to-corner width: a ~12 mm
 #: eyeball against a ~24 mm palpebral fissure. (The solver's own eyeball model,
 #: :data:`solver.tracking.gaze.IRIS_RADIUS`, uses 10 mm / 30 mm = 1/3, so a perfectly located iris

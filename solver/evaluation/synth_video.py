@@ -32,6 +32,7 @@ from ..errors import FacecapError, InputFileError
 from ..fileio import atomic_path
 from ..geometry.align import umeyama
 from ..geometry.warp import delaunay_triangles, face_ring_points, frame_border_points, warp_fast
+from ..landmarks.eyes import EYE_POINTS
 
 OUTER_EYE = (36, 45)
 _JAW = np.arange(17)
@@ -388,7 +389,7 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
         yield np.clip(frame + 0.5, 0, 255).astype(np.uint8), face
 
 
-EYES = ((36, 37, 38, 39, 40, 41), (42, 43, 44, 45, 46, 47))
+EYES = EYE_POINTS                  # each eye's six lid points, iBUG 36–41 and 42–47
 _UPPER_LOWER = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
 
 
