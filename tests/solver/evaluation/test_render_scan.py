@@ -47,10 +47,14 @@ def test_render_samples_the_texture_the_right_way_up(tmp_path):
     np.testing.assert_allclose(corners[2], [89.5, 9.5])
 
 
-def test_rotation_ypr_is_a_rotation():
-    R = rotation_ypr(0.3, -0.2, 0.1)
-    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-    assert np.linalg.det(R) == pytest.approx(1.0)
+def test_rotation_ypr_turns_about_y_then_x_then_z():
+    # any product of axis rotations is orthonormal; what can be wrong is the order and the signs,
+    # so check against SciPy's extrinsic y-x-z Euler angles and one direction by hand
+    from scipy.spatial.transform import Rotation
+
+    np.testing.assert_allclose(rotation_ypr(0.3, -0.2, 0.1),
+                               Rotation.from_euler("yxz", [0.3, -0.2, 0.1]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(rotation_ypr(np.pi / 2) @ [0, 0, 1], [1, 0, 0], atol=1e-12)   # yaw > 0: +z → +x
 
 
 @pytest.mark.shared_data
