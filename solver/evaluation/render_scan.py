@@ -134,7 +134,7 @@ def scan_photo(mesh: TexturedMesh, texture: np.ndarray, landmarks3d: np.ndarray,
     level = rotation_ypr(np.arctan2(e[2], e[0]))            # removes the scan's own yaw
     R = rotation_ypr(yaw, pitch) @ level
     eyes = 0.5 * (L[36] + L[45])
-    iod_units = np.linalg.norm((L[45] - L[36]) @ R.T * [1, 1, 0])
+    iod_units = np.linalg.norm((e @ R.T)[:2])                # the eye corners' distance in the image plane
     scale = iod / iod_units
     # put the eye midpoint at (0.5, 0.42) of the frame: shift the rotation centre accordingly
     offset = np.array([0.0, (0.5 - 0.42) * size[1] / scale, 0.0])
