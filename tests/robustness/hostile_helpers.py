@@ -110,3 +110,12 @@ def write_track(path, pts, size=(640, 480), frames=None, times=None):
     times = np.arange(n) / 30.0 if times is None else times
     write_landmarks_csv(path, LandmarkTrack(frames, times, pts, *(size or (None, None))))
     return path
+
+
+def write_flat_video(path: Path, n_frames: int, size: tuple[int, int] = (160, 120)) -> Path:
+    """A 30 fps mp4 of ``n_frames`` flat grey ``size`` (w, h) frames: no face in it, decodes anywhere."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, size)
+    for _ in range(n_frames):
+        writer.write(np.full((size[1], size[0], 3), 90, np.uint8))
+    writer.release()
+    return path

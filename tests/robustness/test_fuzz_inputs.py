@@ -22,7 +22,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.robustness.hostile_helpers import assert_one_line_error, assert_untouched, make_case, snapshot, solve_argv
+from tests.robustness.hostile_helpers import (assert_one_line_error, assert_untouched, make_case, snapshot, solve_argv,
+                                              write_flat_video)
 from solver.errors import FacecapError
 from solver.landmarks.io import SOLVER_COLUMNS
 
@@ -339,15 +340,10 @@ def test_cli_train_prior(case, tmp_path_factory, capsys, content):
 @fuzz(30)
 @given(content=st.one_of(LANDMARK_CSV, st.binary(max_size=300)))
 def test_cli_train_aam_landmarks(case, tmp_path_factory, capsys, content):
-    import cv2
-
     d = cli_case(case, tmp_path_factory, "aam")
     video = d / "v.mp4"
     if not video.exists():
-        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (160, 120))
-        for _ in range(6):
-            writer.write(np.full((120, 160, 3), 90, np.uint8))
-        writer.release()
+        write_flat_video(video, 6)
     argv = ["train-aam", "--video", video, "--landmarks", d / "fuzz.csv", "--n-frames", "3", "--out", d / "m.npz"]
     check_cli(d, argv, d / "fuzz.csv", content, "m.npz", capsys)
 

@@ -11,11 +11,10 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
-from tests.robustness.hostile_helpers import NOT_UTF8, assert_untouched, snapshot, write_track
+from tests.robustness.hostile_helpers import NOT_UTF8, assert_untouched, snapshot, write_flat_video, write_track
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -91,11 +90,7 @@ def test_batch_take_without_a_face_warns_and_bakes_nothing(batch_case, tmp_path)
 def test_batch_sigterm_exits_143_and_writes_nothing(batch_case, tmp_path):
     """SIGTERM while the batch detects landmarks: exit 143, one line, no .blend, no temporary file."""
     pytest.importorskip("dlib")
-    video = tmp_path / "long.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (160, 120))
-    for _ in range(600):
-        writer.write(np.full((120, 160, 3), 90, np.uint8))
-    writer.release()
+    video = write_flat_video(tmp_path / "long.mp4", 600)
     out = tmp_path / "o.blend"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "facecap_addon.batch", "--blend", str(batch_case / "rigs.blend"),

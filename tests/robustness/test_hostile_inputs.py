@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tests.robustness.hostile_helpers import (JAW, NAMES, NOT_UTF8, T, assert_one_line_error, assert_untouched, make_case,
-                             snapshot, solve_argv, write_track)
+                             snapshot, solve_argv, write_flat_video, write_track)
 from solver.cli import main
 from solver.landmarks.io import LandmarkTrack, read_landmarks
 from solver.retarget.livelink import read_livelink_csv
@@ -190,11 +190,7 @@ def test_damaged_aam(case, tmp_path, capsys):
         bad = _corrupt(case / "aam.npz", case / f"aam_{how}.npz", how)
         with pytest.raises(InputFileError, match="not a readable AAM .npz|damaged"):
             AAM.load(bad)
-    video = case / "v.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (160, 120))
-    for _ in range(5):
-        writer.write(np.full((120, 160, 3), 90, np.uint8))
-    writer.release()
+    video = write_flat_video(case / "v.mp4", 5)
     before = snapshot(case)
     error_of(capsys, solve_argv(case, landmarks=None, video=video, aam=case / "aam_bad crc.npz"), "aam_bad crc.npz")
     assert_untouched(case, before)
@@ -428,11 +424,7 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     """``landmarks`` streams rows to a temporary CSV; a signal mid-video removes it, keeps the old
     output and exits 128 + the signal number."""
     pytest.importorskip("dlib")
-    video = tmp_path / "v.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (320, 240))
-    for _ in range(400):
-        writer.write(np.full((240, 320, 3), 90, np.uint8))
-    writer.release()
+    video = write_flat_video(tmp_path / "v.mp4", 400, (320, 240))
     out = tmp_path / "L.csv"
     out.write_text("old\n")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
