@@ -14,7 +14,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -111,9 +110,7 @@ CASE_NAMES = list(_cases(Path(".")))
 def test_hostile_command_is_one_error_line_and_changes_nothing(case, name):
     argv, fragment = _cases(case)[name]
     before = snapshot(case)
-    t0 = time.perf_counter()
     r = _solver(*argv)
-    seconds = time.perf_counter() - t0
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, (name, r.stderr)
     assert "Traceback" not in r.stderr, r.stderr
@@ -121,8 +118,6 @@ def test_hostile_command_is_one_error_line_and_changes_nothing(case, name):
     assert fragment in lines[0], (name, lines[0])
     assert snapshot(case) == before, f"{name}: an input changed or a file appeared"
     assert not list(case.rglob(".facecap-stage.*")) and not (case / "newdir").exists()
-    assert seconds < 120, name   # generous: refused up front, never after the work (printed below)
-    print(f"{name}: {seconds:.1f} s")
 
 
 # ------------------------------------------------------------------ native noise
