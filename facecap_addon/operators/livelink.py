@@ -11,7 +11,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from solver.errors import FacecapError
 from solver.retarget.livelink import LLF_FPS
 
-from .. import livelink_io, rig_io
+from .. import livelink_io
 from ..compat import path_options
 from .common import abspath, check_operator_output, reports_errors, rig_object, settings
 
@@ -19,12 +19,9 @@ from .common import abspath, check_operator_output, reports_errors, rig_object, 
 def rig_or_reason(context) -> tuple[bpy.types.Object | None, str]:
     """``(face rig, "")``, or ``(None, why not)`` for an operator's poll message."""
     try:
-        obj = rig_object(context)
+        return rig_object(context), ""   # (rig_object already refuses a mesh with no shape keys)
     except FacecapError as exc:
         return None, str(exc)
-    if not rig_io.shape_key_names(obj):
-        return None, f"{obj.name} has no shape keys: add expression shape keys first"
-    return obj, ""
 
 
 def take_action(context, obj) -> bpy.types.Action:
