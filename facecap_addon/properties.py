@@ -94,6 +94,20 @@ def _is_shape_key_action(_self, action) -> bool:
     return "KEY" in action_id_types(action)
 
 
+def _eye_object(side: str):
+    """The Object property of the performer's ``side`` ("right"/"left") eye (same text for both)."""
+    return PointerProperty(
+        type=bpy.types.Object, name=f"{side.title()} Eye",
+        description=f"The performer's {side} eye: an object, or an armature with the bone below, "
+                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
+
+
+def _eye_bone(side: str):
+    """The bone-name property that goes with :func:`_eye_object`."""
+    return StringProperty(name="Bone", default="",
+                          description=f"Bone of the {side}-eye armature (empty: the object itself)")
+
+
 class FACECAP_PG_shape_map(bpy.types.PropertyGroup):
     """One shape key of the rig and the solver name it is solved as."""
 
@@ -275,18 +289,10 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         description="Camera Overlay and Solve with head pose also make the FaceCap camera the scene "
                     "camera and set the render resolution to the video's (off: the scene's camera and "
                     "render settings are left as they are)")
-    eye_right_object: PointerProperty(
-        type=bpy.types.Object, name="Right Eye",
-        description="The performer's right eye: an object, or an armature with the bone below, "
-                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
-    eye_right_bone: StringProperty(name="Bone", default="",
-                                   description="Bone of the right-eye armature (empty: the object itself)")
-    eye_left_object: PointerProperty(
-        type=bpy.types.Object, name="Left Eye",
-        description="The performer's left eye: an object, or an armature with the bone below, "
-                    "keyed with the solved gaze (rotation from its current pose; empty: not keyed)")
-    eye_left_bone: StringProperty(name="Bone", default="",
-                                  description="Bone of the left-eye armature (empty: the object itself)")
+    eye_right_object: _eye_object("right")
+    eye_right_bone: _eye_bone("right")
+    eye_left_object: _eye_object("left")
+    eye_left_bone: _eye_bone("left")
     # --- Live Link Face and retarget
     source_action: PointerProperty(
         type=bpy.types.Action, name="Take Action", poll=_is_shape_key_action,
