@@ -54,9 +54,7 @@ class FACECAP_OT_refresh_mapping(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        obj = rig_object(context)
-        if not rig_io.shape_key_names(obj):
-            raise RigError(f"{obj.name} has no shape keys: add expression shape keys first")
+        obj = rig_object(context)          # (a RigError when it has no shape keys)
         scene_io.refresh_mapping(obj, keep_user_edits=not self.reset)
         arkit = set(ARKIT_NAMES)
         n_arkit = sum(m.solver_name in arkit for m in obj.facecap.mapping)
