@@ -115,6 +115,8 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
     """
     from solver.errors import FacecapError
 
+    if timing not in keyframes.KEY_TIMINGS:    # before anything is written
+        raise ValueError(f"timing must be one of {keyframes.KEY_TIMINGS}, got {timing!r}")
     if result.n_frames == 0 or result.n_lost == result.n_frames:
         raise FacecapError(f"{action_name}: nothing to bake: no frame was solved (no face found in the take)")
     key_names = list(key_names)
@@ -134,8 +136,6 @@ def bake_result(scene, obj, key_names, result, action_name: str, replace: bool =
     if timing == "SCENE_FRAMES":
         key_frames, weights = keyframes.whole_frame_samples(frames, result.weights)
         channels = {n: keyframes.whole_frame_samples(frames, v)[1] for n, v in channels.items()}
-    elif timing != "TRUE_TIME":
-        raise ValueError(f"timing must be one of {keyframes.KEY_TIMINGS}, got {timing!r}")
     action = keyframes.bake_shape_keys(obj.data.shape_keys, key_names, weights, key_frames,
                                        action_name, replace=replace, interpolation=interpolation,
                                        channels=channels, tolerance=tolerance)
