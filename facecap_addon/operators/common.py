@@ -73,11 +73,14 @@ def rig_object(context) -> bpy.types.Object:
     return rig_candidate(context)
 
 
-def clip(context) -> bpy.types.MovieClip:
+def _chosen_clip(context):
+    """The panel's clip, else the clip editor's (``None`` when neither)."""
     found = settings(context).clip
-    if found is None:
-        sd = getattr(context, "space_data", None)
-        found = getattr(sd, "clip", None) if sd is not None else None
+    return found if found is not None else getattr(getattr(context, "space_data", None), "clip", None)
+
+
+def clip(context) -> bpy.types.MovieClip:
+    found = _chosen_clip(context)
     if found is None:
         raise FacecapError("no video loaded: use FaceCap ▸ Video ▸ Load Video first")
     return found
@@ -257,9 +260,7 @@ class StepOperator:
 # Each returns "" when the step's input is there, else what to do, naming real buttons. They run
 # on every redraw, so they only look at cheap properties (never read the mesh or the video).
 def why_no_clip(context) -> str:
-    s = settings(context)
-    found = s.clip or getattr(getattr(context, "space_data", None), "clip", None)
-    return "" if found is not None else "Load a video first: FaceCap ▸ Video ▸ Load Video"
+    return "" if _chosen_clip(context) is not None else "Load a video first: FaceCap ▸ Video ▸ Load Video"
 
 
 def rig_candidate(context):
