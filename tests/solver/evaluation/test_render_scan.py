@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from solver.errors import FacecapError
-from solver.evaluation.render_scan import (TexturedMesh, project, read_textured_obj, render_textured,
+from solver.evaluation.render_scan import (project, read_textured_obj, render_textured,
                                            rotation_ypr, scan_photo)
 from tests.conftest import shared_path
 
