@@ -66,6 +66,11 @@ VERGENCE_LIMITS_DEG = (-3.0, 15.0)
 EYELOOK_FULL_DEG = (34.4, 31.8)
 #: Eye centres with a confidence below this are ignored.
 MIN_CONFIDENCE = 0.2
+#: :func:`blink_frames`: an eye below this fraction of its take's median aspect ratio is shut
+#: (``single_face.mp4``'s blink: 0.30 → 0.09–0.15; looking down narrows the lids to ~0.6 of open)
+BLINK_EAR_RATIO = 0.55
+#: :func:`blink_frames`: frames this close (seconds) to a shut eye are held too (2 frames at 30 fps)
+BLINK_MARGIN_SECONDS = 0.07
 EYELOOK_SHAPES = ("eyeLookUpRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight",
                   "eyeLookUpLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft")
 
@@ -226,6 +231,14 @@ class ConstantVelocityKalman:
             self.p00, self.p01, self.p11 = p00, p01, self.p11 + q * dt
         return list(self.x)
 
+    def hold(self, time: float | None = None) -> list[float]:
+        """Predict with the velocity set to 0: a coast through frames with no measurement that keeps
+        the last position (gaze holds still between saccades) instead of extrapolating a velocity
+        estimated from noise; the uncertainty still grows, so the next measurement is taken at once."""
+        self.v = [0.0] * self.dim
+        self.p01 = 0.0
+        return self.predict(time)
+
     def update(self, z, time: float | None = None) -> list[float]:
         if not self.initialized:
             self._dt(time)
@@ -282,7 +295,7 @@ class GazeFilter:
                 self.reset()
                 self.lost = self.max_lost + 1
                 return np.full((2, 2), np.nan)
-            return self._eyes(self.conj.predict(time), self._vergence(time))
+            return self._eyes(self.conj.hold(time), self._vergence(time))
         self.lost = 0
         if all(seen):
             w0, w1 = (max(float(c), 1e-3) for c in confidence)
@@ -394,21 +407,68 @@ def gaze_from_livelink(eye_ypr: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([-e[:, 3], e[:, 4]], axis=1), np.stack([-e[:, 0], e[:, 1]], axis=1)], axis=1)
 
 
+def eye_openness(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(T, 2) eye aspect ratio of each eye (rows as in :mod:`solver.landmarks.eyes`), NaN on lost
+    frames or incomplete landmarks; None when the take has no landmarks."""
+    from ..landmarks.eyes import EYE_POINTS
+
+    if landmarks is None or len(landmarks) == 0:
+        return None
+    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    ear = np.full((len(pts), 2), np.nan)
+    for e, idx in enumerate(EYE_POINTS):
+        p = pts[:, idx]
+        width = np.linalg.norm(p[:, 0] - p[:, 3], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ear[:, e] = (np.linalg.norm(p[:, 1] - p[:, 5], axis=1)
+                         + np.linalg.norm(p[:, 2] - p[:, 4], axis=1)) / (2.0 * width)
+    ear[np.asarray(lost, bool)] = np.nan
+    return ear
+
+
+def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
+                 margin_seconds: float = BLINK_MARGIN_SECONDS) -> np.ndarray | None:
+    """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
+    reopening. A lid coming down covers the top of the iris, so the detected centre sinks (on
+    ``single_face.mp4`` one half-open frame after a blink read as eyeLookDown 0.54 before this
+    hold); the detector's own confidence does not see it (MediaPipe's iris is always 1).
+
+    An eye counts as shut below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below
+    :data:`BLINK_EAR_RATIO` of its take's median aspect ratio (a blink is a relative drop, eyes
+    differ), and every frame within ``margin_seconds`` of a shut frame, both ways, is held too
+    (the lids take 2–3 frames at 30 fps to close and to open). Gaze is solved for whole takes
+    (:func:`apply_gaze`), so both sides are known. None without landmarks.
+    """
+    from ..landmarks.eyes import CLOSED_EAR
+
+    ear = eye_openness(landmarks, lost)
+    if ear is None:
+        return None
+    shut = np.zeros(ear.shape, bool)
+    for e in range(2):
+        col = ear[:, e]
+        if not np.isfinite(col).any():
+            continue
+        limit = max(CLOSED_EAR, BLINK_EAR_RATIO * float(np.nanmedian(col)))
+        shut[:, e] = np.isfinite(col) & (col < limit)
+    t = np.asarray(times, np.float64)
+    held = shut.copy()
+    for e in range(2):
+        for k in np.flatnonzero(shut[:, e]):
+            held[np.abs(t - t[k]) <= margin_seconds + 1e-9, e] = True
+    return held
+
+
 def open_eyed_frames(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
     """The frames whose eyes are at least as open as the take's median (both eye aspect ratios),
     the default "looking into the lens" set: a lid that comes down (a blink starting, a squint, a
     frown) covers the top of the iris, so its detected centre, and the gaze read from it, sinks;
     a median over every frame then puts the zero too low and the open-eyed frames read as looking
     up. None when the take has no landmarks to tell (then every frame counts)."""
-    from ..landmarks.eyes import EYE_POINTS, eye_aspect_ratio
-
-    if landmarks is None or len(landmarks) == 0:
+    both = eye_openness(landmarks, lost)
+    if both is None:
         return None
-    ear = np.full(len(landmarks), np.nan)
-    for k in np.flatnonzero(~np.asarray(lost, bool)):
-        pts = landmarks[k]
-        if np.isfinite(pts).all():
-            ear[k] = min(eye_aspect_ratio(pts[idx]) for idx in EYE_POINTS)
+    ear = both.min(axis=1)
     if not np.isfinite(ear).any():
         return None
     return np.isfinite(ear) & (ear >= np.nanmedian(ear))
@@ -431,6 +491,9 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     from ..landmarks.io import eyes_rows
 
     E = eyes_rows(result.frames, eyes)
+    held = blink_frames(result.landmarks, result.lost, result.times)
+    if held is not None:
+        E[held] = np.nan      # closing, shut or reopening: the filter holds the gaze through it
     # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected
     # corners added their noise (bench_online's gaze scene: 3.3° → 5.6° raw error at σ = 2 px)
     def solve(model: EyeModel) -> np.ndarray:

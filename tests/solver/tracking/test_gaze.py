@@ -255,3 +255,35 @@ def test_solve_command_reads_iris_columns_and_writes_live_link_eye_angles(tmp_pa
     assert not read_livelink_csv(tmp_path / "off.csv").eye_ypr.any()
     assert main(base + ["--out", str(tmp_path / "bad.csv"), "--gaze-lens-frames", "a-b"]) == 2
     assert "--gaze-lens-frames" in capsys.readouterr().err
+
+
+def test_blinks_hold_the_gaze_instead_of_reading_a_sinking_iris():
+    """A lid closing over the iris drags its detected centre down; the frames around a shut eye
+    are held (:func:`~solver.tracking.gaze.blink_frames`), and a hold keeps the last gaze rather
+    than extrapolating a velocity."""
+    from solver.tracking.gaze import blink_frames, eye_openness
+
+    T = 40
+    times = np.arange(T) / 30.0
+    pts = np.tile(face_landmarks()[None, :, :2], (T, 1, 1)).astype(np.float64)
+    ear0 = eye_openness(pts[:1], np.zeros(1, bool))[0]
+    shut = [18, 19, 20]
+    for k, f in zip([16, 17, 18, 19, 20, 21, 22], [0.8, 0.45, 0.2, 0.1, 0.2, 0.45, 0.8]):
+        for eye in (np.arange(36, 42), np.arange(42, 48)):      # both lids toward the corner line
+            centre = pts[k, eye, 1].mean()
+            pts[k, eye, 1] = centre + f * (pts[k, eye, 1] - centre)
+    lost = np.zeros(T, bool)
+    lost[30] = True
+    held = blink_frames(pts, lost, times)
+    ear = eye_openness(pts, lost)
+    assert np.isnan(ear[30]).all() and np.allclose(ear[0], ear0)
+    assert held[shut].all()                                  # shut
+    assert held[16:23].all() and not held[:15].any() and not held[24:].any()   # ± 2 frames (0.07 s)
+    # the filter: steady gaze, then a held stretch keeps the last value exactly
+    f = GazeFilter(30.0)
+    for k in range(15):
+        f.step(np.array([[0.1 + 0.002 * k, 0.05]] * 2), np.ones(2), times[k])
+    before = f.step(np.array([[0.13, 0.05]] * 2), np.ones(2), times[15])
+    for k in range(16, 23):
+        out = f.step(np.full((2, 2), np.nan), np.zeros(2), times[k])
+        np.testing.assert_allclose(out, before)

@@ -139,3 +139,15 @@ def test_default_solve_passes_the_gaze_labels(label_file, tmp_path):
     checks = check_gaze_labels(labels["gaze"], angles)
     checks += image_sign_checks(labels["gaze"], track.points, track.eyes, angles)
     assert len(checks) == 10 and all(c.passed for c in checks), [c for c in checks if not c.passed]
+    # a blink is not a glance: around every labelled shut-eye segment (the lids closing, shut and
+    # reopening cover the iris) the eyeLook weights stay quiet (0.54 eyeLookDown before the hold)
+    take = read_livelink_csv(out)
+    looks = [i for i, n in enumerate(take.names) if "eyelook" in n.lower()]
+    frames = np.asarray(take.frames if take.frames is not None else np.arange(len(take.weights)))
+    for seg in labels["segments"]:
+        if seg["label"] != "eyes_shut":
+            continue
+        a, b = seg["frames"]
+        near = (frames >= a - 3) & (frames <= b + 3)
+        assert near.any()
+        assert np.nanmax(take.weights[near][:, looks]) <= 0.2, seg
