@@ -100,6 +100,10 @@ def _load_transfer(spec: str | None):
     return transfer
 
 
+#: every solve's neutral calibration (``--neutral-calibration``)
+NEUTRAL_CALIBRATION = "auto"
+
+
 def run_tracker(rig, camera, landmarks, times, prior, settings):
     """The capture session's online solve (``settings``: the TrackerSettings the fit uses)."""
     import dataclasses
@@ -107,6 +111,7 @@ def run_tracker(rig, camera, landmarks, times, prior, settings):
     from solver.settings import CaptureSettings
 
     cs = CaptureSettings(**dataclasses.asdict(settings)) if isinstance(settings, TrackerSettings) else settings
+    cs = dataclasses.replace(cs, neutral_calibration=NEUTRAL_CALIBRATION)
     W, err, fps, lost = bench.run_tracker(rig, camera, landmarks, times, prior, cs)
     return W, float(np.nanmean(err)), fps
 
@@ -310,10 +315,15 @@ def main(argv=None) -> int:
                          "→ deltas or Rig, e.g. solver.actor.deformation_transfer:transfer_rig")
     ap.add_argument("--neutral-frames", type=int, nargs="*", default=[0, 1, 2, 3, 4],
                     help="real videos: also calibrate with these frames given as neutral")
+    ap.add_argument("--neutral-calibration", choices=["auto", "off"], default="auto",
+                    help="the solves' neutral calibration (default auto, as a user's solve; off: each rig's "
+                         "own neutral, as before it existed)")
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-timing", action="store_true")
     ap.add_argument("--skip-real", action="store_true")
     args = ap.parse_args(argv)
+    global NEUTRAL_CALIBRATION
+    NEUTRAL_CALIBRATION = args.neutral_calibration
     data = Path(args.data) if args.data else shared_data_dir()
     rig = bench.load_bench_rig(data)
     camera = bench.bench_camera()

@@ -73,7 +73,7 @@ from solver.fileio import (Terminated, check_output_path, exit_code, interrupts_
 from solver.landmarks.io import read_landmarks  # noqa: E402
 from solver.cli import OneLineParser  # noqa: E402
 from solver.landmarks.native_logs import quiet_native_logs  # noqa: E402
-from solver.options import add_arguments, number, settings_from_args  # noqa: E402
+from solver.options import add_arguments, number, parse_frame_list, settings_from_args  # noqa: E402
 from solver.rig import load_landmark_vertices  # noqa: E402
 from solver.progress import run_steps  # noqa: E402
 from solver.retarget.livelink import add_llf_fps_argument  # noqa: E402
@@ -119,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="precomputed landmark files, one per video (skips detection)")
     ap.add_argument("--take-name", nargs="+", default=[], help="Action names, one per video "
                     "(default: the video file's stem)")
+    ap.add_argument("--neutral-frames", nargs="+", default=[], metavar="FRAMES",
+                    help="each video's frames (0-based, e.g. '0-15, 240') where the performer's face is at "
+                         "rest: one list per video, or one for all; neutral calibration takes them as the "
+                         "rig's neutral (default: the rest is found)")
     ap.add_argument("--replace", action="store_true",
                     help="overwrite existing Actions of the same name (default: keep them)")
     ap.add_argument("--head-pose", choices=["none", "object", "camera"], default="none",
@@ -190,6 +194,11 @@ def _check_args(args) -> None:
                          f"got {len(args.landmarks)}")
     if args.take_name and len(args.take_name) != len(args.video):
         raise BatchError("--take-name needs one name per video")
+    if len(args.neutral_frames) not in (0, 1, len(args.video)):
+        raise BatchError(f"--neutral-frames needs one frame list per video ({len(args.video)}) or one for "
+                         f"all, got {len(args.neutral_frames)}")
+    for text in args.neutral_frames:
+        parse_frame_list(text, "--neutral-frames")
     names = _take_names(args)
     if any(not n.strip() for n in names):
         raise BatchError("--take-name: a take name is empty; give every take a name")
@@ -226,6 +235,14 @@ def check_blend_file(path) -> None:
     if not head.startswith(BLEND_MAGIC):
         raise BatchError(f"{path}: not a .blend file (it does not start with Blender's header); "
                          "give a file saved by Blender")
+
+
+def _neutral_frames(args, i: int) -> list[int] | None:
+    """Video ``i``'s marked neutral frames (``--neutral-frames``: one list per video or one for all)."""
+    if not args.neutral_frames:
+        return None
+    text = args.neutral_frames[i if len(args.neutral_frames) > 1 else 0]
+    return parse_frame_list(text, "--neutral-frames")
 
 
 def _take_names(args) -> list[str]:
@@ -467,6 +484,7 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
             name = take_name if len(rigs) == 1 else f"{take_name}_{obj.name}"
             take = TakeSource.from_arrays(track.points, track.times, track.frames, size, float(reader.fps), name)
             take.eyes = track.eyes_by_frame()      # iris centres (detected, or the file's columns)
+            take.neutral_frames = _neutral_frames(args, i)
             t0 = time.perf_counter()
             take_settings = settings
             if getattr(track, "smoothed", None) and settings.smooth_landmarks:  # no double smoothing
@@ -477,6 +495,8 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
                 take, _progress_logger(f"{take_name} → {obj.name}: solving"))
             for line in result.warnings:
                 warn(line)
+            if result.neutral_source is not None:
+                log(f"{take_name} → {obj.name}: neutral calibration, the performer's rest from {result.neutral_source}")
             if result.n_lost == result.n_frames:
                 warn(f"{take_name} → {obj.name}: nothing baked (no frame solved)")
                 continue

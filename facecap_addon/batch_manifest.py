@@ -58,6 +58,7 @@ def batch_argv(job, stage: Path) -> list[str]:
         argv += ["--prior", *priors]
     if job.actor == "take":
         argv.append("--fit-actor")
+    argv += ["--neutral-frames", job.neutral_frames] if job.neutral_frames else []
     skip = ("prior_method",) if priors[0] == "ridge" else ()
     skip += ("actor_calibration",) if job.actor == "take" else ()
     return argv + option_flags(job.options, skip)

@@ -230,6 +230,9 @@ def draw_solve(layout, context):
         row.alert = True
         row.label(text=warning, icon="ERROR")
     draw_options(layout, s, "solve")
+    row = layout.row(align=True)
+    row.prop(s, "neutral_frames")
+    row.operator("facecap.mark_neutral", text="", icon="ADD")
     layout.prop(s, "interpolation")
     layout.prop(s, "key_timing")
     layout.prop(s, "key_tolerance")

@@ -48,6 +48,13 @@ ENUM_ITEMS = {
         ("causal", "Live (Causal)", "Smooth forward only, frame by frame, as a live capture must: peaks "
                                     "come up to 1–2 frames late"),
     ],
+    "neutral_calibration": [
+        ("auto", "Performer's Rest", "Make the performer's resting face the rig's neutral before reading "
+                                     "expressions: the Neutral Frames you mark, else the rest found in the "
+                                     "take (default)"),
+        ("off", "Rig's Neutral", "Read expressions against the rig's own neutral (a face that is not the "
+                                 "rig's then rests with held expressions)"),
+    ],
 }
 
 
@@ -167,6 +174,11 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
                           description="Movie Clip of the performance")
     take_name: StringProperty(name="Take", description="Name of the Action / slot to bake into "
                               "(default: the clip's name)")
+    neutral_frames: StringProperty(
+        name="Neutral Frames", default="",
+        description="Clip frames where the performer's face is at rest, e.g. '1-16, 240': Neutral "
+                    "Calibration takes them as the rig's neutral and actor calibration holds them at "
+                    "weight 0 (empty: the rest is found automatically)")
     # --- rig
     rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_rig,
                                 description="Mesh with the expression shape keys to animate (empty: "

@@ -30,8 +30,8 @@ import re
 from dataclasses import dataclass
 
 from .errors import FacecapError
-from .settings import (ACTOR_CALIBRATIONS, DETECTORS, JAW_MODES, PRIOR_METHODS, SMOOTHINGS, CaptureSettings,
-                       TrackerSettings)
+from .settings import (ACTOR_CALIBRATIONS, DETECTORS, JAW_MODES, NEUTRAL_CALIBRATIONS, PRIOR_METHODS, SMOOTHINGS,
+                       CaptureSettings, TrackerSettings)
 
 #: Panel groups, in the order the Solve panel draws them.
 GROUPS = ("solve", "landmarks", "advanced")
@@ -93,6 +93,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("frame_start", "solve", flag="--start", label="First Video Frame", minimum=-1, none_value=-1),
     Option("frame_end", "solve", flag="--end", label="Last Video Frame", minimum=-1, none_value=-1),
     Option("gaze", "solve", label="Gaze (Iris Tracking)"),
+    Option("neutral_calibration", "solve", label="Neutral Calibration"),
     # --- landmarks
     Option("detector", "landmarks", label="Detector"),
     # --- advanced: tracker internals
@@ -133,7 +134,7 @@ EXCLUDED: dict[str, str] = {
 
 CHOICES: dict[str, tuple[str, ...]] = {"jaw_mode": JAW_MODES, "detector": DETECTORS,
                                        "prior_method": PRIOR_METHODS, "actor_calibration": ACTOR_CALIBRATIONS,
-                                       "smoothing": SMOOTHINGS}
+                                       "smoothing": SMOOTHINGS, "neutral_calibration": NEUTRAL_CALIBRATIONS}
 
 
 def option(field: str) -> Option:

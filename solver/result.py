@@ -54,7 +54,10 @@ class TakeResult:
     poor fit) that the CLI and the batch print on stderr. ``gaze`` (T, 2, 2) each eye's yaw and
     pitch in the head's frame, radians (row 0 the performer's right eye; NaN where unknown; None
     when the take was solved without gaze; :mod:`solver.tracking.gaze`), ``gaze_offset`` (2, 2)
-    the per-performer calibration subtracted.
+    the per-performer calibration subtracted. ``neutral_offsets`` (68, 3) the landmark offsets
+    neutral calibration solved with and ``neutral_source`` where its rest came from ("marked
+    frames", "every frame", "first second", a cluster; :mod:`solver.fitting.neutral`; None when it
+    did not run).
     """
 
     names: list[str]
@@ -84,6 +87,8 @@ class TakeResult:
     actor_report: object | None = field(default=None, repr=False)
     gaze: np.ndarray | None = None
     gaze_offset: np.ndarray | None = field(default=None, repr=False)
+    neutral_offsets: np.ndarray | None = field(default=None, repr=False)
+    neutral_source: str | None = None
 
     @property
     def n_frames(self) -> int:

@@ -38,6 +38,18 @@ from .settings import CaptureSettings
 from .take import TakeSource
 
 
+#: Neutral calibration without marked frames tries each candidate rest on at most this many frames
+#: of the take (evenly spread; ~0.2 s of solving each).
+REST_TRIAL_FRAMES = 100
+#: :meth:`CaptureSession._choose_rest` scores a candidate rest by its trial's mean prior energy per
+#: landmark plus this × its mean squared reprojection error (px²). The energy tells the true rest
+#: of a take that smiles most of the time (``single_face.mp4``: 0.67 against 1.31 px² for the
+#: smile taken as rest, whose residual is lower, 1.42 against 1.79 px²); the residual tells a face
+#: that needs no calibration (a performer with the rig's face, expressing throughout: its own
+#: neutral fits to < 1 px, any found rest leaves 3 px that no weight can explain). 0.25 keeps both.
+REST_DATA_WEIGHT = 0.25
+
+
 class CaptureSession:
     """Runs takes on one rig with one camera, prior and settings.
 
@@ -101,19 +113,24 @@ class CaptureSession:
                 if (i + 1) % chunk == 0:
                     yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
             screened = iter(smooth_take_landmarks(gathered, settings) if settings.smooth_landmarks else gathered)
-        if settings.actor_calibration == "take":
+        neutral = settings.neutral_calibration != "off" and settings.actor_calibration != "online"
+        if settings.actor_calibration == "take" or neutral:
             frames = []
             for i, row in enumerate(screened):
                 frames.append(row)
                 if (i + 1) % chunk == 0:
                     yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
+        if settings.actor_calibration == "take":
             # the fit runs in a worker thread so that progress (and cancel) go on meanwhile
             actor, report, warning = yield from threaded_steps(
-                lambda progress: self._fit_actor(frames, tracker_settings(settings), progress), "calibrating the actor")
-            tracker = self._tracker(actor, settings)
-            result = yield from self._solve(iter(frames), len(frames), tracker, settings, take.label, chunk)
+                lambda progress: self._fit_actor(frames, tracker_settings(settings), progress,
+                                                 take.neutral_frames), "calibrating the actor")
+            result = yield from self._solve_take(frames, actor, settings, take, chunk, neutral)
             result.actor_rig, result.actor_report = (actor, report) if report is not None else (None, None)
             result.warnings += [warning] if warning else []
+            return self._gaze(result, take, settings)
+        if neutral:
+            result = yield from self._solve_take(frames, self.rig, settings, take, chunk, neutral)
             return self._gaze(result, take, settings)
         if settings.actor_calibration == "online":
             from .actor.calibration import OnlineActorCalibration
@@ -124,6 +141,69 @@ class CaptureSession:
             tracker = self._tracker(self.rig, settings)
         result = yield from self._solve(screened, take.total, tracker, settings, take.label, chunk)
         return self._gaze(result, take, settings)
+
+    def _solve_take(self, frames: list, rig: Rig, settings: CaptureSettings, take: TakeSource, chunk: int,
+                    neutral: bool) -> Generator[Progress, None, TakeResult]:
+        """Solve gathered ``frames`` with ``rig``; with ``neutral``, calibrate to the performer's rest
+        first (:mod:`solver.fitting.neutral`): a first solve gives each frame's pose, the rest is
+        the marked neutral frames or the best of :func:`~solver.fitting.neutral.rest_candidates`
+        (:meth:`_choose_rest`), and the take is solved again with the tracker's landmark offsets."""
+        first = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings), settings,
+                                       take.label, chunk, "neutral calibration: frame")
+        if not neutral:
+            return first
+        from .fitting.neutral import neutral_offsets
+        from .prior.terms import prior_at_rest
+
+        t0 = _time.perf_counter()
+        prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
+        tracked = ~first.lost
+        if take.neutral_frames is not None:
+            rest = tracked & np.isin(first.frames, list(take.neutral_frames))
+            if not rest.any():
+                shown = ", ".join(map(str, list(take.neutral_frames)[:5]))
+                raise FacecapError(f"{take.label}: none of the frames marked neutral ({shown}) has a tracked "
+                                   "face; mark frames of the take where the face is found and at rest")
+            offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
+                                              first.tvecs[rest], settings.jaw_mode), "marked frames"
+        elif tracked.sum() >= 3:
+            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior)
+        else:
+            return first           # too little tracked to calibrate on
+        seconds = _time.perf_counter() - t0 + first.solve_seconds
+        final = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings, offsets, prior),
+                                       settings, take.label, chunk)
+        final.solve_seconds += seconds
+        final.neutral_offsets, final.neutral_source = offsets, chosen
+        return final
+
+    def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
+                     prior) -> tuple[np.ndarray, str]:
+        """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
+        the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
+        least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
+        a prior, the residual alone). Returns the offsets and the candidate's name."""
+        from .fitting.neutral import lifted_residuals, rest_candidates
+
+        rows = np.flatnonzero(~first.lost)
+        samples, used = lifted_residuals(rig, self.camera, first.landmarks[rows], first.rvecs[rows],
+                                         first.tvecs[rows], settings.jaw_mode)
+        if not len(samples):
+            return np.zeros((68, 3)), "none (no frame could be measured)"
+        candidates = rest_candidates(samples, first.times[rows[used]])
+        trial = frames[::max(1, len(frames) // REST_TRIAL_FRAMES)]
+        best, best_score = "every frame", np.inf
+        for name, offsets in candidates.items():
+            tracker = self._tracker(rig, settings, offsets, prior)
+            solved = [r for r in (tracker.step(pts if reject is None else None, t)
+                                  for _, t, pts, reject in trial) if not r.lost]
+            if not solved:
+                continue
+            energy = np.nan_to_num(np.mean([r.prior_energy for r in solved]) / 68) if prior is not None else 0.0
+            score = energy + REST_DATA_WEIGHT * float(np.mean([r.reprojection_error_px ** 2 for r in solved]))
+            if score < best_score:
+                best, best_score = name, score
+        return candidates[best], best
 
     def _gaze(self, result: TakeResult, take: TakeSource, settings: CaptureSettings) -> TakeResult:
         """With ``settings.gaze``: the take's gaze and eyeLook shapes from its iris centres
@@ -149,20 +229,26 @@ class CaptureSession:
         for frame, t, pts in take.frames:
             yield frame, t, pts, None if pts is None else screen.check(frame, pts)
 
-    def _tracker(self, rig: Rig, settings: CaptureSettings):
+    def _tracker(self, rig: Rig, settings: CaptureSettings, landmark_offsets=None, prior=False):
+        """A tracker on ``rig`` (``prior``: the session's when not given)."""
         from .tracking.tracker import FaceTracker
 
-        return FaceTracker(rig, self.camera, prior=self.prior, settings=tracker_settings(settings))
+        return FaceTracker(rig, self.camera, prior=self.prior if prior is False else prior,
+                           settings=tracker_settings(settings), landmark_offsets=landmark_offsets)
 
-    def _fit_actor(self, frames: list, settings: CaptureSettings, progress=None):
-        """The actor rig from gathered frames, or the rig and a warning when it cannot be fitted."""
+    def _fit_actor(self, frames: list, settings: CaptureSettings, progress=None, neutral_frames=None):
+        """The actor rig from gathered frames, or the rig and a warning when it cannot be fitted;
+        ``neutral_frames`` (video frame numbers the user marked) are held at weight 0 by the fit."""
         from .actor.calibration import fit_actor_from_landmarks
 
         points = np.array([np.full((68, 2), np.nan) if pts is None or reject else pts
                            for _, _, pts, reject in frames]).reshape(-1, 68, 2)
         times = np.array([t for _, t, _, _ in frames], np.float64)
+        rows = None
+        if neutral_frames is not None:
+            rows = np.flatnonzero(np.isin([f for f, _, _, _ in frames], list(neutral_frames))).tolist() or None
         try:
-            actor, report = fit_actor_from_landmarks(self.rig, points, self.camera, self.prior, None,
+            actor, report = fit_actor_from_landmarks(self.rig, points, self.camera, self.prior, rows,
                                                      settings, times=times, progress=progress)
         except Cancelled:
             raise
@@ -171,7 +257,7 @@ class CaptureSession:
         return actor, report, None
 
     def _solve(self, frames: Iterator, total: int, tracker, settings: CaptureSettings, label: str,
-               chunk: int) -> Generator[Progress, None, TakeResult]:
+               chunk: int, what: str = "frame") -> Generator[Progress, None, TakeResult]:
         """The tracker over screened frames, collected into a :class:`TakeResult`."""
         inputs, results, seconds = [], [], 0.0
         from .actor.calibration import OnlineActorCalibration
@@ -188,7 +274,7 @@ class CaptureSession:
             seconds += _time.perf_counter() - t0
             inputs.append((frame, t, pts, reject))
             if (i + 1) % chunk == 0:
-                yield Progress(i + 1, max(total, i + 1), f"frame {frame}")
+                yield Progress(i + 1, max(total, i + 1), f"{what} {frame}")
         if not inputs:
             if settings.frame_start is not None or settings.frame_end is not None:
                 from .take import describe_range

@@ -24,6 +24,7 @@ DETECTORS = ("mediapipe", "dlib")
 PRIOR_METHODS = ("facecap", "paper", "neglog", "gaussian", "ridge")
 ACTOR_CALIBRATIONS = ("off", "online", "take")
 SMOOTHINGS = ("fixed-interval", "causal")
+NEUTRAL_CALIBRATIONS = ("auto", "off")
 
 
 @dataclass
@@ -209,6 +210,12 @@ class CaptureSettings(TrackerSettings):
         Solve where the eyes look from the iris centres (MediaPipe's iris points, or the pupil
         located in the image for dlib), write the eight eyeLook shapes and the Live Link eye angles
         from it; off: the eyeLook shapes come from the 68 eye points.
+    neutral_calibration : {"auto", "off"}, default "auto"
+        Make the performer's resting face, as the detector sees it, the rig's neutral before the
+        expressions are read: a first solve of the take finds its rest (the neutral frames you mark,
+        else the most plausible of the rests found in the take), and the take is solved again with
+        the landmarks measured from that rest. "off" reads the expressions against the rig's own
+        neutral (marked neutral frames then only go to actor calibration).
     """
 
     jaw_mode: str = "contour"
@@ -222,6 +229,7 @@ class CaptureSettings(TrackerSettings):
     frame_start: int | None = None
     frame_end: int | None = None
     gaze: bool = True
+    neutral_calibration: str = "auto"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -230,6 +238,9 @@ class CaptureSettings(TrackerSettings):
                                f"got {self.actor_calibration!r}")
         if not self.actor_seconds > 0:
             raise FacecapError(f"actor seconds must be a positive number, got {self.actor_seconds}")
+        if self.neutral_calibration not in NEUTRAL_CALIBRATIONS:
+            raise FacecapError(f"neutral calibration must be one of {NEUTRAL_CALIBRATIONS}, "
+                               f"got {self.neutral_calibration!r}")
         if self.smoothing not in SMOOTHINGS:
             raise FacecapError(f"smoothing must be one of {SMOOTHINGS}, got {self.smoothing!r}")
         if self.detector not in DETECTORS:

@@ -63,6 +63,9 @@ class TakeSource:
     lens_frames : list of int, optional
         Frames where the performer looks into the lens (the gaze's zero; None: the take's median,
         :func:`solver.tracking.gaze.calibration_offset`).
+    neutral_frames : list of int, optional
+        Frames the user marks as the performer's resting face (neutral calibration,
+        :mod:`solver.fitting.neutral`, and actor calibration hold them at weight 0; None: found).
     """
 
     frames: Iterable[LandmarkFrame]
@@ -75,6 +78,7 @@ class TakeSource:
     span: tuple[int, int] | None = None
     eyes: dict[int, np.ndarray] | None = None
     lens_frames: list[int] | None = None
+    neutral_frames: list[int] | None = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -160,7 +164,8 @@ class TakeSource:
                 yield row
         total = (hi - lo + 1) if hi is not None else 0
         return TakeSource(gen(), total, self.image_size, self.fps, self.label,
-                          (lo, hi) if hi is not None else None, self.eyes, self.lens_frames)
+                          (lo, hi) if hi is not None else None, self.eyes, self.lens_frames,
+                          self.neutral_frames)
 
 
 class _VideoFrames:

@@ -8,6 +8,8 @@ import bpy
 import numpy as np
 from bpy.props import IntProperty
 
+from solver.errors import FacecapError
+from solver.options import parse_frame_list
 from solver.session import CaptureSession
 from solver.take import TakeSource, build_prior
 
@@ -15,8 +17,8 @@ from .. import scene_io
 from ..bake import bake_result, driven_warning
 from ..controls import CONTROLS_NAME
 from ..settings import capture_settings
-from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_all, rig_object, why_busy,
-                     why_no_clip, why_no_landmark_vertices)
+from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_all, reports_errors, rig_object,
+                     why_busy, why_no_clip, why_no_landmark_vertices)
 from .prior import prior_file
 
 
@@ -70,6 +72,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     if op is not None:
         op.report({"WARNING"}, warning) if warning else op.report({"INFO"}, prior_line(s, path))
     take = take_for_clip(movie, s, reader)
+    take.neutral_frames = marked_neutral_frames(s)
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)
     replace, interp, head = s.replace_action, s.interpolation, s.head_pose
@@ -91,6 +94,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
                     f"({s.last_lost} lost, mean reprojection {s.last_error_px:.2f} px)"
                     + (f"; {warning}" if warning else "")
                     + (f"; quality report {report[0].name}" if report else "")
+                    + (f"; rest from {result.neutral_source}" if result.neutral_source else "")
                     + ("; solved on the performer's face (actor calibration: "
                        f"mean landmark offset {result.actor_report.offset_mean:.2f})"
                        if result.actor_report is not None else ""))
@@ -109,6 +113,56 @@ def write_quality_beside_blend(result, action_name: str) -> list:
         return []
     folder = Path(bpy.data.filepath).parent
     return result.write_quality(folder / f"{bpy.path.clean_name(action_name)}.csv")
+
+
+def marked_neutral_frames(s) -> list[int] | None:
+    """The video frames (0-based) of the scene's Neutral Frames (clip frames, 1-based), or None."""
+    if not s.neutral_frames.strip():
+        return None
+    return [f - 1 for f in parse_frame_list(s.neutral_frames, "Neutral Frames")]
+
+
+def clip_frame_at(scene, movie) -> int:
+    """The clip frame (1-based) shown at the scene's current frame."""
+    return int(scene.frame_current - movie.frame_start + 1)
+
+
+class FACECAP_OT_mark_neutral(bpy.types.Operator):
+    """Add the clip frame under the playhead to Neutral Frames (the performer's face is at rest here)"""
+
+    bl_idname = "facecap.mark_neutral"
+    bl_label = "Mark Neutral Frame"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return poll_all(cls, context, why_no_clip)
+
+    @reports_errors
+    def execute(self, context):
+        s = context.scene.facecap
+        movie = clip(context)
+        frame = clip_frame_at(context.scene, movie)
+        if not 1 <= frame <= int(movie.frame_duration):
+            raise FacecapError(f"the playhead (scene frame {context.scene.frame_current}) is outside the clip "
+                               f"(clip frames 1–{int(movie.frame_duration)}); move it onto a frame of the take")
+        marked = set(parse_frame_list(s.neutral_frames, "Neutral Frames")) if s.neutral_frames.strip() else set()
+        marked.add(frame)
+        s.neutral_frames = compact_frame_list(sorted(marked))
+        self.report({"INFO"}, f"neutral frames: {s.neutral_frames}")
+        return {"FINISHED"}
+
+
+def compact_frame_list(frames: list[int]) -> str:
+    """``[1, 2, 3, 7]`` → ``"1-3, 7"`` (sorted input)."""
+    parts, start = [], None
+    for i, f in enumerate(frames):
+        if start is None:
+            start = f
+        if i + 1 == len(frames) or frames[i + 1] != f + 1:
+            parts.append(str(f) if f == start else f"{start}-{f}")
+            start = None
+    return ", ".join(parts)
 
 
 class FACECAP_OT_jump_to_frame(bpy.types.Operator):
@@ -143,4 +197,4 @@ class FACECAP_OT_solve_bake(StepOperator, bpy.types.Operator):
         return make_solve_job(context, self)
 
 
-CLASSES = (FACECAP_OT_solve_bake, FACECAP_OT_jump_to_frame)
+CLASSES = (FACECAP_OT_solve_bake, FACECAP_OT_jump_to_frame, FACECAP_OT_mark_neutral)

@@ -37,6 +37,8 @@ Metrics (:mod:`solver.evaluation.metrics`; all in the rig's model space, so inde
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import time
 from dataclasses import dataclass
@@ -169,6 +171,16 @@ def make_scene(rig, path: Path, camera, frames: slice = slice(None)) -> Scene:
                  Path(path).name)
 
 
+#: The capture settings the priors are compared with. Fixed jaw vertices: the scene's landmarks are
+#: the rig's own vertices, no silhouette. No neutral calibration: the scene's face is the rig's, seen
+#: without a detector's bias, so there is nothing for it to correct — but its truth, an iPhone's ARKit
+#: weights, never rests (alex_rom_4's first 600 frames: no frame with every weight below 0.05), so
+#: calibrating would take the performer's resting ARKit weights for the rest and count their removal
+#: as error (facecap default 0.0458 → 0.0651 cm at σ = 2 px, 600 frames). The real-detector
+#: benchmark (``benchmarks/bench_real.py``) measures the calibration.
+BENCH_SETTINGS = CaptureSettings(jaw_mode="fixed", neutral_calibration="off")
+
+
 # ================================================================ results
 @dataclass
 class Result:
@@ -187,7 +199,7 @@ class Result:
 def run_tracker(rig, camera, landmarks: np.ndarray, times: np.ndarray, prior, settings=None):
     """Solve a landmark sequence online through the capture session; returns (weights (T, N) —
     lost frames hold the last solved weights, as the tracker does —, reprojection px (T,), fps, lost)."""
-    settings = settings if settings is not None else CaptureSettings(jaw_mode="fixed")
+    settings = settings if settings is not None else BENCH_SETTINGS
     take = TakeSource.from_arrays(landmarks, times)
     result = CaptureSession(rig, camera, prior, settings).run(take)
     return result.held_weights(), result.reprojection_error_px, result.solve_fps, result.n_lost
@@ -338,6 +350,9 @@ def run(args) -> int:
             method, _, lam = extra.partition("=")
             rows.append(evaluate(f"    {extra}", rig, camera, test_scene, noisy,
                                  make_prior(kde, method, float(lam) if lam else None), regions))
+        if getattr(args, "with_neutral_calibration", False):
+            rows.append(evaluate("    (d) + neutral calibration", rig, camera, test_scene, noisy, make_prior(kde),
+                                 regions, dataclasses.replace(BENCH_SETTINGS, neutral_calibration="auto")))
         print(format_table(rows), flush=True)
         ridge_face = rows[1].face
         d = rows[3]
@@ -364,5 +379,7 @@ def register(subparsers) -> None:
                    help="skip tuning (c): use this λ (relative: λ/P at the median training frame)")
     p.add_argument("--extra", nargs="*", help="extra methods to report, e.g. gaussian=8 neglog=4")
     p.add_argument("--skip-timing", action="store_true", help="skip the 50,000-frame training timing")
+    p.add_argument("--with-neutral-calibration", action="store_true",
+                   help="also solve (d) with the session's neutral calibration (off in the table: see BENCH_SETTINGS)")
     p.add_argument("--verbose", action="store_true", help="print the tuning grid")
     p.set_defaults(func=run)

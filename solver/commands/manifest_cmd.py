@@ -59,6 +59,7 @@ def solve_argv(job, rig, out: Path) -> list[str]:
     argv += ["--camera", str(job.camera)] if job.camera else []
     argv += ["--aam", str(job.aam)] if job.aam and not job.landmarks else []
     argv += {"none": ["--no-prior"], "ridge": ["--prior-method", "ridge"]}.get(rig.prior, ["--prior", rig.prior])
+    argv += ["--neutral-frames", job.neutral_frames] if job.neutral_frames else []
     return argv + option_flags(job.options, ("prior_method",) if rig.prior == "ridge" else ())
 
 

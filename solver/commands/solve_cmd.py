@@ -60,6 +60,10 @@ def register(subparsers) -> None:
     p.add_argument("--gaze-lens-frames", metavar="FRAMES",
                    help="with --gaze: frames (0-based video frame numbers, e.g. '0-20, 95') where the "
                         "performer looks into the lens; they set the gaze's zero (default: the take's median)")
+    p.add_argument("--neutral-frames", metavar="FRAMES",
+                   help="frames (0-based video frame numbers, e.g. '0-15, 240') where the performer's face is "
+                        "at rest: neutral calibration takes them as the rig's neutral and actor calibration "
+                        "holds them at weight 0 (default: the least expressive frames are found)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     add_arguments(p)
     p.set_defaults(func=run)
@@ -112,6 +116,8 @@ def take_from_args(args, settings):
         take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze)
     if args.gaze_lens_frames:
         take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
+    if args.neutral_frames:
+        take.neutral_frames = parse_frame_list(args.neutral_frames, "--neutral-frames")
     return take, settings
 
 
@@ -159,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
     written = [str(p) for p in plan.written if p != out]
     if result.actor_report is not None and not args.quiet:
         print(result.actor_report.summary(), file=sys.stdout)
+    if result.neutral_source is not None and not args.quiet:
+        print(f"neutral calibration: the performer's rest from {result.neutral_source} "
+              "(--neutral-frames to mark it, --neutral-calibration off for the rig's own neutral)", file=sys.stdout)
     for line in result.warnings:
         print(f"warning: {one_line(line)}", file=sys.stderr)
     if not args.quiet:

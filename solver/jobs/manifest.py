@@ -93,7 +93,7 @@ OUTPUTS = ("weights", "llf", "quality", "actor", "blend")
 DEFAULT_OUTPUTS = ("weights", "quality", "blend")
 PRIOR_WORDS = ("ridge", "none")
 TAKE_FIELDS = ("name", "video", "landmarks", "rigs", "rig", "landmark_vertices", "prior", "object",
-               "camera", "aam", "actor", "options", "outputs", "output_dir", "blend")
+               "camera", "aam", "actor", "options", "outputs", "output_dir", "blend", "neutral_frames")
 RIG_FIELDS = ("name", "rig", "landmark_vertices", "prior", "object")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -126,6 +126,8 @@ class Job:
     actor: str = "off"
     options: dict = field(default_factory=dict)
     outputs: tuple[str, ...] = DEFAULT_OUTPUTS
+    #: frames the user marks as the performer's rest, as written (``"0-15, 240"``; checked)
+    neutral_frames: str | None = None
 
     def input_paths(self) -> list[Path]:
         """Every input file or folder whose content decides whether the job's outputs are current."""
@@ -326,10 +328,28 @@ def _job(e: _Entry, output_dir: Path, kind: str) -> Job:
     if out is not None and not isinstance(out, str):
         raise e.error("output_dir", f"expected a folder path, got {out!r}")
     job = Job(name, e.where, rigs, take_dir, video, landmarks, e.path("camera", d.get("camera")),
-              e.path("aam", d.get("aam")), blend, actor, options, tuple(dict.fromkeys(outputs)))
+              e.path("aam", d.get("aam")), blend, actor, options, tuple(dict.fromkeys(outputs)),
+              _neutral_frames(e, d.get("neutral_frames")))
     if kind == "blender" and job.writes("blender"):
         _check_for_blender(e, job)
     return job
+
+
+def _neutral_frames(e: _Entry, value) -> str | None:
+    """The take's marked neutral frames as flag text (a list of frame numbers or ``"0-15, 240"``)."""
+    from ..options import parse_frame_list
+
+    if value is None or value == "":
+        return None
+    if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+        value = ",".join(map(str, value))
+    if not isinstance(value, (str, int)) or isinstance(value, bool):
+        raise e.error("neutral_frames", f"{value!r}: frame numbers, e.g. [0, 1, 2] or \"0-15, 240\"")
+    try:
+        parse_frame_list(str(value), "neutral_frames")
+    except FacecapError as exc:
+        raise e.error("neutral_frames", str(exc)) from None
+    return str(value)
 
 
 def _rigs(e: _Entry, value, prior, options: dict) -> tuple[RigSpec, ...]:

@@ -163,6 +163,10 @@ class FaceTracker:
         ``log_density`` for the diagnostics.
     settings : TrackerSettings, optional
         The filters' and the fit's settings.
+    landmark_offsets : ndarray, shape (68, 3), optional
+        Added (rig frame, rig units) to the neutral position of whichever vertex each landmark uses,
+        the jaw-line silhouette vertices included: neutral calibration
+        (:mod:`solver.fitting.neutral`). Zero by default.
 
     Notes
     -----
@@ -171,10 +175,13 @@ class FaceTracker:
     vertex indices; the jaw ones change each frame in "contour" mode).
     """
 
-    def __init__(self, rig: Rig, camera: Camera, prior=None, settings: TrackerSettings | None = None) -> None:
+    def __init__(self, rig: Rig, camera: Camera, prior=None, settings: TrackerSettings | None = None,
+                 landmark_offsets: np.ndarray | None = None) -> None:
         if rig.landmark_vertices is None:
             raise FacecapError("the rig has no landmark vertices: pass --landmark-vertices FILE")
         self.rig, self.camera, self.prior = rig, camera, prior
+        self.landmark_offsets = (np.zeros((68, 3)) if landmark_offsets is None
+                                 else np.asarray(landmark_offsets, np.float64).reshape(68, 3))
         self.settings = s = settings if settings is not None else TrackerSettings()
         dt = 1.0 / s.fps
         self.landmark_filter = LandmarkKalman(68, s.landmark_process_noise, s.landmark_measurement_noise, dt)
@@ -207,7 +214,7 @@ class FaceTracker:
         """(neutral (68, 3), deltas (N, 68, 3)) float64 of the current landmark vertices + planar basis."""
         idx = self.landmark_vertices_
         if self._basis_cache is None or not np.array_equal(self._basis_cache[0], idx):
-            neutral = self.rig.neutral[idx].astype(np.float64)
+            neutral = self.rig.neutral[idx].astype(np.float64) + self.landmark_offsets
             deltas = self.rig.deltas[:, idx].astype(np.float64)
             self._basis_cache = (idx.copy(), neutral, deltas, LandmarkBasis(neutral, deltas))
         return self._basis_cache[1:]
@@ -304,7 +311,7 @@ class FaceTracker:
             return
         neutral, deltas, _ = self._basis()
         neutral, deltas = neutral.copy(), deltas.copy()
-        neutral[jaw], deltas[:, jaw] = c.neutral_[slots], c.deltas_[:, slots]
+        neutral[jaw], deltas[:, jaw] = c.neutral_[slots] + self.landmark_offsets[jaw], c.deltas_[:, slots]
         self.landmark_vertices_ = self.landmark_vertices_.copy()
         self.landmark_vertices_[jaw] = new_idx
         self._basis_cache = (self.landmark_vertices_.copy(), neutral, deltas, LandmarkBasis(neutral, deltas))

@@ -158,6 +158,7 @@ def test_new_scene_takes_the_video_rate_and_an_image_folder_is_a_video(case, tmp
     (["--rig-object", "Nope"], "no object named 'Nope'"),
     (["--rig-object", "FaceA", "--prior", "/nonexistent/prior.npz"], "prior.npz"),
     (["--rig-object", "FaceA", "--landmarks"], "expected at least one argument"),
+    (["--rig-object", "FaceA", "--neutral-frames", "0-x"], "--neutral-frames: '0-x' is not a frame number"),
 ])
 def test_bad_input_exits_nonzero_with_one_line(case, args, message):
     out = case["tmp"] / "bad.blend"

@@ -31,7 +31,7 @@ def take(tmp_path):
     return dict(scene=scene, obj=obj, rig=rig, pts=pts, cam=cam, clip=clip, video=video)
 
 
-def _solver_reference(take, prior=None):
+def _solver_reference(take, prior=None, neutral_frames=None):
     """What the solver itself gives on the same landmarks (the add-on must key exactly this): the
     capture session with the scene's settings (a whole take: fixed-interval smoothing) and, without a
     prior file, the bundled default prior."""
@@ -49,8 +49,9 @@ def _solver_reference(take, prior=None):
     if prior is None and s.use_prior:
         prior = build_prior(rig, None, settings)
     cv2.setRNGSeed(0)
-    result = CaptureSession(rig, take["cam"], prior, settings).run(
-        TakeSource.from_arrays(pts, np.arange(T) / FPS, fps=FPS))
+    source = TakeSource.from_arrays(pts, np.arange(T) / FPS, fps=FPS)
+    source.neutral_frames = neutral_frames
+    result = CaptureSession(rig, take["cam"], prior, settings).run(source)
     return [type("Frame", (), {"weights": w})() for w in result.weights]
 
 
@@ -103,6 +104,33 @@ def test_solve_bake_keys_equal_solver_weights_at_true_time(take):
     _, fit = scene_io.read_landmark_tracks(take["clip"], T, scene_io.FIT_PREFIX)
     assert np.median(np.linalg.norm(fit - take["pts"], axis=2)) < 2.0
     assert scene_io.landmark_tracks(take["clip"], scene_io.FIT_PREFIX)[0].lock
+
+
+def test_marked_neutral_frames_are_marked_from_the_playhead_and_solved_with(take):
+    import cv2
+
+    from facecap_addon.operators.solve import compact_frame_list
+
+    s, scene = take["scene"].facecap, take["scene"]
+    assert compact_frame_list([1, 2, 3, 7, 9, 10]) == "1-3, 7, 9-10"
+    for frame in (take["clip"].frame_start, take["clip"].frame_start + 1, take["clip"].frame_start + 2):
+        scene.frame_set(frame)
+        assert bpy.ops.facecap.mark_neutral() == {"FINISHED"}
+    assert s.neutral_frames == "1-3"                                    # clip frames, 1-based
+    scene.frame_set(take["clip"].frame_start + 500)                     # off the clip: refused
+    with pytest.raises(RuntimeError, match="outside the clip"):
+        bpy.ops.facecap.mark_neutral()
+    assert s.neutral_frames == "1-3"
+    cv2.setRNGSeed(0)
+    assert bpy.ops.facecap.solve_bake() == {"FINISHED"}
+    key = take["obj"].data.shape_keys
+    curves = keyframes.read_shape_key_curves(key.animation_data.action, key)
+    ref_w = np.array([r.weights for r in _solver_reference(take, neutral_frames=[0, 1, 2])])  # video frames
+    for j, name in enumerate(scene_io.solve_selection(take["obj"])[0]):
+        np.testing.assert_allclose(curves[name][1], ref_w[:, j], atol=1e-4)
+    s.neutral_frames = "1-x"
+    with pytest.raises(RuntimeError, match="Neutral Frames"):
+        bpy.ops.facecap.solve_bake()
 
 
 def test_match_scene_asks_then_sets_rate_and_range(take):

@@ -146,4 +146,7 @@ def test_whole_workflow_through_the_operators_in_a_stock_blender(linux_zip, tmp_
     assert w["values_finite"] and 0.1 < w["max_value"] <= 1.0
     assert w["lost"] == 0 and 0 < w["error_px"] < 5.0, w
     assert w["actor"] == "ict_facekit Actor", w                   # a new object, the rig kept
-    assert 0 < w["actor_error_px"] < w["error_px"], w             # the performer's face fits better
+    # the performer's face fits as well as the neutral-calibrated rig (which already takes the
+    # performer's rest at the landmarks: 0.97 px here, 2.34 px before it; the actor ~0.99 px)
+    assert 0 < w["actor_error_px"] < 1.1 * w["error_px"] and w["error_px"] < 1.5, w
+    assert "rest from" in w["status"], w                          # the panel says where the rest came from

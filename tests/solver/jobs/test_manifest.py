@@ -61,6 +61,8 @@ def test_csv_manifest_lists_and_options(folder):
     ({"landmarks": "takes/t00.csv", "rigs": []}, "take 1 (t00)", "rigs"),
     ({"landmarks": "takes/t00.csv", "camra": "c.json"}, "take 1", "camra"),
     ({}, "take 1", "video"),
+    ({"landmarks": "takes/t00.csv", "neutral_frames": "0-x"}, "take 1 (t00)", "neutral_frames"),
+    ({"landmarks": "takes/t00.csv", "neutral_frames": {"a": 1}}, "take 1 (t00)", "neutral_frames"),
 ])
 def test_bad_entry_is_one_line_naming_take_and_field(folder, take, where, field_name):
     path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"}, "takes": [take]})
@@ -108,3 +110,18 @@ def test_inputs_inside_an_output_folder_are_refused(folder):
                            "takes": [{"landmarks": "takes/t00.csv", "output_dir": "takes"}]})
     with pytest.raises(FacecapError, match=r"take 1 \(t00\): field 'output_dir': .*t00.csv, an input of take 1 \(t00\)"):
         load_manifest(path)
+
+
+def test_marked_neutral_frames_reach_the_solve(folder):
+    """A take's ``neutral_frames`` (a list or a range text) goes to its solve as --neutral-frames."""
+    from facecap_addon.batch_manifest import batch_argv
+    from solver.commands.manifest_cmd import solve_argv
+
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"}, "takes": [
+        {"landmarks": "takes/t00.csv", "neutral_frames": [0, 1, 2]},
+        {"landmarks": "takes/t01.csv", "neutral_frames": "0-15, 40"}]})
+    a, b = load_manifest(path).jobs
+    assert (a.neutral_frames, b.neutral_frames) == ("0,1,2", "0-15, 40")
+    argv = solve_argv(b, b.rigs[0], folder / "w.csv")
+    assert argv[argv.index("--neutral-frames") + 1] == "0-15, 40"
+    assert "--neutral-frames" in batch_argv(a, folder)

@@ -140,14 +140,20 @@ def test_default_solve_passes_the_gaze_labels(label_file, tmp_path):
     checks += image_sign_checks(labels["gaze"], track.points, track.eyes, angles)
     assert len(checks) == 10 and all(c.passed for c in checks), [c for c in checks if not c.passed]
     # a blink is not a glance: around every labelled shut-eye segment (the lids closing, shut and
-    # reopening cover the iris) the eyeLook weights stay quiet (0.54 eyeLookDown before the hold)
+    # reopening cover the iris) the eyeLook weights stay within what the steady, open-eyed gaze of
+    # the labelled lens segments reads (its noise), plus 0.05 (a 0.54 eyeLookDown spike before the hold)
     take = read_livelink_csv(out)
     looks = [i for i, n in enumerate(take.names) if "eyelook" in n.lower()]
     frames = np.asarray(take.frames if take.frames is not None else np.arange(len(take.weights)))
-    for seg in labels["segments"]:
-        if seg["label"] != "eyes_shut":
-            continue
-        a, b = seg["frames"]
-        near = (frames >= a - 3) & (frames <= b + 3)
-        assert near.any()
-        assert np.nanmax(take.weights[near][:, looks]) <= 0.2, seg
+    shut = [seg["frames"] for seg in labels["segments"] if seg["label"] == "eyes_shut"]
+    near = np.zeros(len(frames), bool)
+    for a, b in shut:
+        near |= (frames >= a - 3) & (frames <= b + 3)
+    steady = np.zeros(len(frames), bool)
+    for seg in labels["gaze"]["segments"]:
+        if seg["gaze"] == "lens":
+            steady |= (frames >= seg["frames"][0]) & (frames <= seg["frames"][1])
+    steady &= ~near
+    if shut:
+        assert near.any() and steady.any()
+        assert np.nanmax(take.weights[near][:, looks]) <= np.nanmax(take.weights[steady][:, looks]) + 0.05

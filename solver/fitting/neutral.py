@@ -1,0 +1,189 @@
+"""Neutral calibration: the performer's resting face, as this detector sees it, is the rig's neutral.
+
+Why: the solver explains every landmark by the rig's neutral plus weighted shape deltas, so any
+constant difference between the detected resting face and the rig's landmark vertices is read as a
+held expression. On real footage that difference is large, and it has causes no per-shape offset
+fixes: the performer's face is not the rig's (wider eyes, a fuller mouth, a narrower jaw), the
+detector's points are not the rig's vertices (MediaPipe's and dlib's lids, brows and mouth corners
+sit millimetres from ICT's landmark vertices), and each detector has its own bias on each face.
+Measured by ``benchmarks/bench_real.py`` before this stage: true-neutral frames solved with mean
+|w| 0.19 over 53 shapes, brows, eyeWide, mouthPucker and cheekPuff at 0.3–0.8.
+
+What (:func:`lifted_residuals`, :func:`neutral_offsets`): on frames at rest, solve the head pose
+against the rig's *neutral* (PnP on the inner points 17–67, weights 0) and take every landmark's
+residual: what the pose cannot explain is the face's and the detector's own shape. The jaw-line
+points are measured against the silhouette vertex the tracker would pick at that pose
+(:class:`~solver.tracking.tracker.JawContour`); left out, a jaw narrower than the rig's pulls the
+tracker's pose (5 cm of distance and 8° of pitch on the james clip), which the shapes then make up
+for. Lifted into the head's frame (the pixel offset scaled by the vertex's depth and rotated back by
+the pose, so it turns with the head) and averaged robustly (:func:`landmark_modes`), the residual
+becomes the tracker's ``landmark_offsets``, added to the neutral position of whichever vertex each
+landmark uses. The shape deltas stay the rig's: an expression is read as the change from the
+performer's rest. The offsets are used for fitting only; the rig, and everything exported, keeps
+its shape.
+
+Which rest (:func:`rest_candidates`; the session decides, :meth:`~solver.session.CaptureSession.steps`):
+the frames the user marks (``--neutral-frames``, the panel's Neutral Frames, a manifest's
+``neutral_frames``) when there are any. Otherwise each landmark's residual has a *mode* over the
+take (a face rests more often than it holds any one expression) — but a take that holds one
+expression most of the time (``single_face.mp4`` smiles in 42 of its 72 frames) has its mode on
+that expression, and a performer with the rig's own face needs no offsets at all. So candidates are
+made — no offsets, the modes over every frame, over the take's first second (takes usually start
+at rest) and over each of a few clusters of similar frames — and each is tried on a subsample of
+the take; the one whose solve the trained prior finds most plausible, with a small weight on the
+landmark residual, wins (``REST_DATA_WEIGHT`` in :mod:`solver.session` says why both). From the
+true rest a smile is a common expression; from a smile taken for the rest, the resting frames need
+an implausible pucker, wide eyes and frown, which 53 shapes can fit (so the residual alone would
+prefer the wrong rest).
+
+Examples
+--------
+>>> import cv2
+>>> import numpy as np
+>>> from solver.geometry.camera import Camera
+>>> from solver.rig import Rig
+>>> rng = np.random.default_rng(0)
+>>> rig = Rig(rng.normal(0, 3, (68, 3)), np.zeros((1, 68, 3)), ["jawOpen"],
+...           landmark_vertices=np.arange(68))
+>>> cam = Camera.guess(640, 480)
+>>> rvec, tvec = np.zeros(3), np.array([0.0, 0.0, 60.0])
+>>> face = rig.neutral.astype(float)
+>>> face[48:68, 0] *= 1.1                  # the performer's mouth is 10 % wider than the rig's
+>>> pts = cv2.projectPoints(face, rvec, tvec, cam.K, None)[0].reshape(1, 68, 2)
+>>> off = neutral_offsets(rig, cam, pts, rvec[None], tvec[None], jaw_mode="fixed")
+>>> moved = rig.neutral + off                # the calibrated neutral explains the frame exactly
+>>> ok, r, t = cv2.solvePnP(moved, pts[0], cam.K, None)
+>>> float(np.abs(cv2.projectPoints(moved, r, t, cam.K, None)[0].reshape(68, 2) - pts[0]).max()) < 0.01
+True
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FacecapError
+from ..geometry.camera import Camera
+from ..rig import Rig
+
+#: iBUG landmarks that set the rest frames' pose: all but the jaw line 0–16 (silhouette points,
+#: which slide with the pose).
+INNER_LANDMARKS = np.arange(17, 68)
+#: :func:`landmark_modes`' kernel bandwidth as a multiple of each landmark's robust spread:
+#: ``benchmarks/bench_real.py``, 0.5 and 1 within a few % of each other on every score, 0.5 a
+#: little better.
+MODE_BANDWIDTH = 0.5
+#: :func:`rest_candidates`: the take's first this-many seconds make one candidate.
+FIRST_SECONDS = 1.0
+#: :func:`rest_candidates`: k-means clusters of similar frames, each a candidate when it holds at
+#: least :data:`MIN_CLUSTER_FRACTION` of the frames (and 5 frames).
+CLUSTERS = 4
+MIN_CLUSTER_FRACTION = 0.05
+
+
+def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
+                     tvecs: np.ndarray, jaw_mode: str = "contour") -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's residual of every landmark against the rig's neutral, lifted into the head's
+    frame: (F', 68, 3) rig units, and the positions (F',) of the frames it was measured on.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig being solved (its neutral and landmark vertices).
+    camera : Camera
+        The take's intrinsics (points are undistorted with it).
+    landmarks : ndarray, shape (F, 68, 2)
+        Detected landmarks, pixels.
+    rvecs, tvecs : ndarray, shape (F, 3)
+        Their solved head poses, the start of each frame's neutral-only pose.
+    jaw_mode : str
+        The tracker's jaw mode: with "contour" the jaw-line points are measured against the
+        silhouette vertex the tracker picks at that pose (:class:`~solver.tracking.tracker.JawContour`).
+    """
+    from ..tracking.pose import solve_pnp
+    from ..tracking.tracker import JAW_LANDMARKS, JawContour
+
+    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    contour = JawContour.from_rig(rig) if jaw_mode == "contour" else None
+    vertices = np.asarray(rig.landmark_vertices).copy()
+    inner = INNER_LANDMARKS
+    lifted, used = [], []
+    for k in range(len(pts)):
+        seen = camera.undistort_points(pts[k])
+        if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
+            continue
+        # the pose of the rig's neutral alone, from the inner points (the silhouette slides)
+        model = rig.neutral[vertices].astype(np.float64)
+        pose = solve_pnp(model[inner], seen[inner], camera, np.asarray(rvecs[k], np.float64),
+                         np.asarray(tvecs[k], np.float64), ransac=False, dist=np.zeros(5))
+        if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
+            continue
+        if contour is not None:   # the jaw points' vertices at this pose, as the tracker picks them
+            vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec, camera.K)
+        model = rig.neutral[vertices].astype(np.float64)
+        R = _rotation(pose.rvec)
+        cam = model @ R.T + np.asarray(pose.tvec, np.float64).reshape(1, 3)
+        if not (cam[:, 2] > 0).all():
+            continue
+        uv = cam @ camera.K.T
+        resid = seen - uv[:, :2] / uv[:, 2:]
+        shift = np.c_[resid[:, 0] * cam[:, 2] / camera.K[0, 0], resid[:, 1] * cam[:, 2] / camera.K[1, 1],
+                      np.zeros(68)]
+        lifted.append(shift @ R)           # Rᵀ·shift per row: into the head's frame
+        used.append(k)
+    return (np.array(lifted).reshape(-1, 68, 3), np.array(used, np.int64))
+
+
+def neutral_offsets(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
+                    tvecs: np.ndarray, jaw_mode: str = "contour") -> np.ndarray:
+    """(68, 3) offsets of the landmarks' neutral positions (rig frame, rig units) that make the
+    rig's neutral match the resting face shown in ``landmarks`` (frames at rest; arguments as in
+    :func:`lifted_residuals`): the :func:`landmark_modes` of their lifted residuals. The tracker
+    adds them to whichever vertex each landmark uses (``FaceTracker(landmark_offsets=…)``)."""
+    samples, _ = lifted_residuals(rig, camera, landmarks, rvecs, tvecs, jaw_mode)
+    if not len(samples):
+        raise FacecapError("neutral calibration needs at least one frame at rest with a tracked face")
+    return landmark_modes(samples)
+
+
+def landmark_modes(samples: np.ndarray, bandwidth: float = MODE_BANDWIDTH, iterations: int = 20) -> np.ndarray:
+    """(68, 3) the densest position of each landmark's (F, 68, 3) samples: mean shift with a
+    Gaussian kernel, started at the median, bandwidth ``bandwidth`` × the samples' robust spread
+    (1.4826 × the median distance to the median; at least 1e-6). Hand-written: SciPy has no mean
+    shift, and scikit-learn's clusters one point cloud per call (68 here; this is 20 NumPy steps)."""
+    m = np.median(samples, axis=0)                                   # (68, 3)
+    spread = np.median(np.linalg.norm(samples - m, axis=2), axis=0)  # (68,)
+    h = np.maximum(bandwidth * 1.4826 * spread, 1e-6)
+    for _ in range(iterations):
+        k = np.exp(-0.5 * ((samples - m) ** 2).sum(-1) / h ** 2)   # (F, 68)
+        m = (k[..., None] * samples).sum(0) / np.maximum(k.sum(0), 1e-300)[:, None]
+    return m
+
+
+def rest_candidates(samples: np.ndarray, times: np.ndarray, seed: int = 0) -> dict[str, np.ndarray]:
+    """Candidate rests, name → (68, 3) offsets, from a take's :func:`lifted_residuals` ``samples``
+    (F, 68, 3) at ``times`` (F,): no offsets (the rig's own neutral: a performer with the rig's face,
+    or a take that never rests), the :func:`landmark_modes` over every frame, over the first
+    :data:`FIRST_SECONDS` and over each of :data:`CLUSTERS` k-means clusters of the inner landmarks
+    (SciPy's ``kmeans2``, k-means++ seeded by ``seed``) that holds enough frames."""
+    from scipy.cluster.vq import kmeans2
+
+    out = {"the rig's neutral": np.zeros((68, 3)), "every frame": landmark_modes(samples)}
+    t = np.asarray(times, np.float64)
+    first = t <= t.min() + FIRST_SECONDS
+    if first.sum() >= 3:
+        out["first second"] = landmark_modes(samples[first])
+    k = min(CLUSTERS, len(samples) // 5)
+    if k >= 2:
+        X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
+        _, label = kmeans2(X, k, seed=seed, minit="++")
+        for c in range(k):
+            n = int((label == c).sum())
+            if n >= max(5, MIN_CLUSTER_FRACTION * len(samples)):
+                out[f"cluster {c + 1} ({n} frames)"] = landmark_modes(samples[label == c])
+    return out
+
+
+def _rotation(rvec) -> np.ndarray:
+    import cv2
+
+    return cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3, 1))[0]

@@ -1,0 +1,125 @@
+"""Neutral calibration (solver.fitting.neutral and the session's two passes): a performer whose face
+is not the rig's rests at zero, with marked neutral frames or found ones, and what is not at rest."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from solver.errors import FacecapError
+from solver.fitting.neutral import landmark_modes, neutral_offsets, rest_candidates
+from solver.geometry.camera import Camera
+from solver.prior.terms import GaussianPrior, RidgePrior, SumPrior, TemporalPrior, prior_at_rest
+from solver.rig import Rig
+from solver.session import CaptureSession
+from solver.settings import CaptureSettings
+from solver.take import TakeSource
+from solver.tracking.pose import project
+
+CAMERA = Camera.guess(640, 480)
+#: camera-from-rig: the rig's +z (out of the face) toward the camera, +y up → image up
+R_FRONT = np.diag([1.0, -1.0, -1.0])
+T_FRONT = np.array([0.0, 0.0, 55.0])
+REST = 30            # the take's first frames are at rest
+
+
+def face_rig(seed: int = 0) -> Rig:
+    """A 68-point 'face' (a rounded cloud) with 8 smooth-ish shapes."""
+    rng = np.random.default_rng(seed)
+    neutral = np.c_[rng.uniform(-6, 6, 68), rng.uniform(-8, 5, 68), np.zeros(68)]
+    neutral[:, 2] = 3.0 - 0.06 * neutral[:, 0] ** 2 - 0.03 * neutral[:, 1] ** 2
+    deltas = rng.normal(0, 0.6, (8, 68, 3)) * [1.0, 1.0, 0.3]
+    return Rig(neutral, deltas, [f"shape{i}" for i in range(8)], landmark_vertices=np.arange(68))
+
+
+def performer_take(rig: Rig, seed: int = 1, offset_cm: float = 0.15, noise_px: float = 0.3):
+    """(landmarks (T, 68, 2), times, true weights (T, N)): another face (every landmark moved by
+    ~``offset_cm``) at rest for :data:`REST` frames, then held expressions of one or two shapes."""
+    rng = np.random.default_rng(seed)
+    # partly along the shapes (a face that looks like an expression of the rig), partly not
+    look = rng.uniform(0.2, 0.5, rig.n_shapes) * (rng.random(rig.n_shapes) < 0.5)
+    face = (rig.neutral.astype(np.float64) + np.tensordot(look, rig.deltas.astype(np.float64), axes=1)
+            + rng.normal(0, offset_cm, (68, 3)) * [1.0, 1.0, 0.3])
+    T = 120
+    W = np.zeros((T, rig.n_shapes))
+    for start in range(REST, T, 10):
+        shapes = rng.choice(rig.n_shapes, size=rng.integers(1, 3), replace=False)
+        W[start:start + 10, shapes] = rng.uniform(0.3, 0.9, len(shapes))
+    pts = np.empty((T, 68, 2))
+    for k in range(T):
+        rvec = cv2.Rodrigues(cv2.Rodrigues(np.array([0.05 * np.sin(k / 15), 0.12 * np.sin(k / 23), 0.0]))[0]
+                             @ R_FRONT)[0]
+        X = face + np.tensordot(W[k], rig.deltas.astype(np.float64), axes=1)
+        pts[k] = project(X, rvec, T_FRONT, CAMERA.K) + rng.normal(0, noise_px, (68, 2))
+    return pts, np.arange(T) / 30.0, W
+
+
+def solve(rig, pts, times, mode="auto", marked=None, prior=None):
+    take = TakeSource.from_arrays(pts, times)
+    take.neutral_frames = marked
+    settings = CaptureSettings(jaw_mode="fixed", neutral_calibration=mode, gaze=False)
+    return CaptureSession(rig, CAMERA, prior if prior is not None else RidgePrior(2.0), settings).run(take)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rig = face_rig()
+    pts, times, W = performer_take(rig)
+    return rig, pts, times, W
+
+
+def test_another_face_rests_at_zero_with_found_or_marked_rest(scene):
+    rig, pts, times, W = scene
+    off = solve(rig, pts, times, "off")
+    found = solve(rig, pts, times)
+    marked = solve(rig, pts, times, marked=list(range(REST)))
+    rest_off = np.abs(off.weights[:REST]).mean()
+    assert rest_off > 0.08                                       # another face reads as expressions
+    for r in (found, marked):
+        assert np.abs(r.weights[:REST]).mean() < 0.25 * rest_off
+        # and the expressions are read from the performer's rest, closer to the truth
+        assert np.abs(r.weights - W).mean() < 0.6 * np.abs(off.weights - W).mean()
+    assert marked.neutral_source == "marked frames" and found.neutral_source is not None
+    assert off.neutral_offsets is None and found.neutral_offsets.shape == (68, 3)
+
+
+def test_marked_frames_without_a_face_are_a_clear_error(scene):
+    rig, pts, times, _ = scene
+    lost = pts.copy()
+    lost[:5] = np.nan
+    with pytest.raises(FacecapError, match="marked neutral"):
+        solve(rig, lost, times, marked=[0, 1, 2, 3, 4])
+
+
+def test_offsets_move_the_neutral_onto_the_rest_frames(scene):
+    rig, pts, times, _ = scene
+    r = solve(rig, pts, times, "off")
+    off = neutral_offsets(rig, CAMERA, r.landmarks[:REST], r.rvecs[:REST], r.tvecs[:REST], "fixed")
+    again = neutral_offsets(Rig(rig.neutral + off, rig.deltas, rig.names, landmark_vertices=np.arange(68)),
+                            CAMERA, r.landmarks[:REST], r.rvecs[:REST], r.tvecs[:REST], "fixed")
+    assert np.abs(again).max() < 0.02 * np.abs(off).max() + 1e-3   # nothing left to move
+
+
+def test_mode_is_the_frequent_position_not_the_mean():
+    rng = np.random.default_rng(0)
+    samples = rng.normal(0, 0.01, (100, 68, 3))
+    samples[:40] += 1.0                                      # 40 % of frames hold another position
+    m = landmark_modes(samples)
+    assert np.abs(m).max() < 0.02 and np.abs(np.median(samples, 0)).max() < 1.0
+    cands = rest_candidates(samples, np.arange(100) / 30.0)
+    assert "every frame" in cands and "first second" in cands
+    assert any(np.abs(c - 1.0).max() < 0.05 for c in cands.values())   # the held position's cluster
+
+
+def test_prior_at_rest_keeps_the_covariance_and_drops_the_mean():
+    mean = np.array([0.3, 0.1])
+    g = GaussianPrior(mean, np.diag([0.04, 0.09]), lam=4.0)
+    s = SumPrior(g, TemporalPrior(300.0))
+    r = prior_at_rest(s)
+    gr = r.terms[0]
+    assert np.allclose(gr.mean, 0) and np.allclose(gr.precision, g.precision) and np.allclose(g.mean, mean)
+    assert r.terms[1] is not s.terms[1] and r.terms[1].weight == 300.0
+    assert gr.value_grad_hess(np.zeros(2))[0] == 0.0
+    ridge = RidgePrior(2.0)
+    assert prior_at_rest(ridge) is ridge and prior_at_rest(None) is None
