@@ -9,7 +9,8 @@
    motion (``head_amount=0.3``), 30 fps, six segments of ``--frames`` frames: lens, look toward the
    performer's left 20°, right 20°, up 15°, down 15°, lens. The irises are moved inside the lid
    contours by ``r·sin(angle)`` pixels, ``r`` = 0.5 × the eye's corner-to-corner width
-   (:data:`~solver.evaluation.gaze_clip.RADIUS_FRACTION`); lids and skin stay put.
+   (:data:`~solver.evaluation.gaze_clip.RADIUS_FRACTION`); the skin stays put, and on up-looks the upper
+   lids rise with the eye by `--lid-coupling` × the iris's shift (default 1, as real lids do; 0: still).
 3. **Solved as a user solves**: ``python -m solver solve --video CLIP --rig ICT --format llf
    --llf-fps source --detector D --out OUT.csv`` (gaze on by default, the bundled prior, the gaze's
    zero = the take's median), run in-process through ``solver.cli.main``.
@@ -94,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--detectors", default="mediapipe,dlib")
     ap.add_argument("--frames", type=int, default=20, help="frames per gaze segment")
     ap.add_argument("--keep", help="folder to keep the clips and solves in")
+    ap.add_argument("--lid-coupling", type=float, default=1.0,
+                    help="upper lid rise on an up-look, as a fraction of the iris's shift (default 1: "
+                         "the lid follows the eye, as real lids do; 0: lids held still)")
     args = ap.parse_args(argv)
     data = shared_data_dir()
     if data is None or not data.joinpath(*RIG).exists():
@@ -105,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         for face in args.faces.split(","):
             image, points = load_face(face, data)
             clip = folder / f"{face}_gaze.mp4"
-            truth, spans = write_gaze_clip(image, points, clip, args.frames)
+            truth, spans = write_gaze_clip(image, points, clip, args.frames, lid_coupling=args.lid_coupling)
             log(f"{clip.name}: {len(truth)} frames")
             for det in args.detectors.split(","):
                 got, head_yaw = solved_gaze(clip, det, data, folder / f"{face}_{det}_llf.csv")
@@ -113,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"{face} / {det}: solved {len(got)} rows")
                 rows += segment_rows(face, det, truth, got, spans)
     print(f"Gaze segments ({args.frames} frames each, median after the first {SETTLE}; irises moved by "
-          f"{RADIUS_FRACTION:g} × eye width × sin(angle); yaw > 0 = performer's left, pitch > 0 = down)\n")
+          f"{RADIUS_FRACTION:g} × eye width × sin(angle), upper lids raised by {args.lid_coupling:g} × the "
+          f"iris's rise on up-looks; yaw > 0 = performer's left, pitch > 0 = down)\n")
     print("| face | detector | segment | true yaw° | true pitch° | solved yaw° | solved pitch° "
           "| Δyaw° | Δpitch° | sign of Δ |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---|")

@@ -59,10 +59,16 @@ def iris_offsets(landmarks68: np.ndarray, yaw: float, pitch: float,
 
 
 def shift_irises(frame: np.ndarray, landmarks68: np.ndarray, yaw: float, pitch: float,
-                 radius_fraction: float = RADIUS_FRACTION) -> np.ndarray:
+                 radius_fraction: float = RADIUS_FRACTION, lid_coupling: float = 0.0) -> np.ndarray:
     """A copy of the BGR (or grey) uint8 ``frame`` with both eyes' irises turned to ``yaw``,
     ``pitch`` (radians, facecap's convention: yaw > 0 toward the performer's left = image right,
     pitch > 0 down), moved inside the lid contours of ``landmarks68`` (68, 2) only.
+
+    ``lid_coupling`` > 0: on an up-look the upper lid rises with the eye, by that fraction of the
+    iris's shift (lid–eye coordination: the upper lid follows vertical gaze about one to one,
+    Becker & Fuchs 1988, "Lid-eye coordination during vertical gaze changes in man and monkey");
+    the opening it uncovers shows the moved eyeball. Down-looks keep the lids (a lowered lid would
+    need the lid's skin, which the photo does not have).
 
     Raises
     ------
@@ -78,6 +84,9 @@ def shift_irises(frame: np.ndarray, landmarks68: np.ndarray, yaw: float, pitch: 
     h, w = img.shape[:2]
     for idx, (dx, dy) in zip(LID_CONTOURS, shifts):
         poly = p[list(idx)]
+        opened = poly.copy()
+        if lid_coupling > 0 and dy < 0:          # the two upper-lid points (iBUG 37, 38 / 43, 44)
+            opened[1:3, 1] += lid_coupling * dy
         pad = int(np.ceil(max(abs(dx), abs(dy)))) + 3
         x0, y0 = np.maximum(np.floor(poly.min(0)).astype(int) - pad, 0)
         x1, y1 = np.minimum(np.ceil(poly.max(0)).astype(int) + pad + 1, (w, h))
@@ -87,6 +96,9 @@ def shift_irises(frame: np.ndarray, landmarks68: np.ndarray, yaw: float, pitch: 
         mask = np.zeros(patch.shape[:2], np.float32)
         cv2.fillPoly(mask, [np.round((poly - (x0, y0)) * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
         inside = mask > 0.5
+        if opened is not poly and (opened != poly).any():   # paste through the raised lid's opening
+            mask = np.zeros(patch.shape[:2], np.float32)
+            cv2.fillPoly(mask, [np.round((opened - (x0, y0)) * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
         if not inside.any():
             continue
         eye = patch.reshape(patch.shape[0], patch.shape[1], -1)
@@ -116,11 +128,12 @@ def gaze_schedule(frames_per_segment: int = 20, segments=SEGMENTS) -> tuple[np.n
 
 def write_gaze_clip(image: np.ndarray, landmarks68: np.ndarray, out_path: str | os.PathLike,
                     frames_per_segment: int = 20, fps: float = 30.0, seed: int = 0,
-                    head_amount: float = 0.3, segments=SEGMENTS) -> tuple[np.ndarray, list]:
+                    head_amount: float = 0.3, segments=SEGMENTS, lid_coupling: float = 0.0) -> tuple[np.ndarray, list]:
     """Write a neutral-face clip of the photo ``image`` (landmarks ``landmarks68``) whose eyes follow
     :func:`gaze_schedule`: :func:`~solver.evaluation.synth_video.expression_frames` with zero
     expression and a small in-plane head motion (``head_amount``), each frame's irises then moved
-    by :func:`shift_irises` inside that frame's own (warped) lid contours. mp4v, written atomically.
+    by :func:`shift_irises` inside that frame's own (warped) lid contours (``lid_coupling``: the upper
+    lids rise with up-looks). mp4v, written atomically.
 
     Returns ``(true gaze (T, 2) yaw/pitch radians, segments [(name, start, end), ...])``.
     """
@@ -139,7 +152,7 @@ def write_gaze_clip(image: np.ndarray, landmarks68: np.ndarray, out_path: str | 
             frames = expression_frames(img, landmarks68, len(angles), seed=seed, offsets=zero,
                                        head_amount=head_amount)
             for (frame, pts), (yaw, pitch) in zip(frames, angles):
-                writer.write(shift_irises(frame, pts, yaw, pitch))
+                writer.write(shift_irises(frame, pts, yaw, pitch, lid_coupling=lid_coupling))
         finally:
             writer.release()
     return angles, spans

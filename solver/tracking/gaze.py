@@ -85,10 +85,13 @@ class EyeModel:
     corners: np.ndarray
 
     @classmethod
-    def from_rig(cls, rig, forward=(0.0, 0.0, 1.0)) -> "EyeModel":
-        """The model from the rig's neutral eye-corner landmark vertices; ``forward`` is the face's
-        outward axis in rig space (+z for ICT-FaceKit and ARKit)."""
+    def from_rig(cls, rig, forward=(0.0, 0.0, 1.0), landmark_offsets=None) -> "EyeModel":
+        """The model from the rig's neutral eye-corner landmark vertices (moved by
+        ``landmark_offsets`` (68, 3) when the solve was neutral-calibrated: the performer's eye
+        corners); ``forward`` is the face's outward axis in rig space (+z for ICT-FaceKit and ARKit)."""
         L = np.asarray(rig.neutral, np.float64)[np.asarray(rig.landmark_vertices)]
+        if landmark_offsets is not None:
+            L = L + np.asarray(landmark_offsets, np.float64).reshape(68, 3)
         return cls.from_corners(L, forward)
 
     @classmethod
@@ -499,7 +502,7 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     def solve(model: EyeModel) -> np.ndarray:
         return raw_gaze(model, E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
 
-    model = EyeModel.from_rig(rig)
+    model = EyeModel.from_rig(rig, landmark_offsets=getattr(result, "neutral_offsets", None))
     raw = solve(model)
     if not np.isfinite(raw[:, :, 0]).any():
         return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"
