@@ -118,6 +118,13 @@ class TrackerSettings:
         Let the prior's temporal term (if it has one) tie each frame to the previous frame's
         weights. The capture session turns it off with fixed-interval smoothing, whose two-sided
         smoothing of the landmarks replaces this causal (lagging) one.
+    lid_weight : float, default 1000.0
+        Weight (px² per unit of weight²) of the lids' own blink measurement in the fit once the
+        rest is calibrated: each eye's opening (eye aspect ratio) against the performer's rest
+        gives how far it is shut. ``benchmarks/bench_real.py`` blink peaks (MediaPipe / dlib):
+        0 → 0.22 / 0.18, 100 → 0.52, 400 → 0.70 / 0.46, 1000 → 0.77 / 0.51 of the truth, every
+        other score unchanged; ``single_face.mp4``'s shut eyes 0.36 → 0.70, its smiling open eyes
+        0.18. 0 turns it off.
     """
 
     fps: float = 30.0
@@ -152,6 +159,7 @@ class TrackerSettings:
     max_lost_frames: int = 10
     recover_threshold_px: float = 12.0
     temporal_term: bool = True
+    lid_weight: float = 1000.0
 
     def __post_init__(self) -> None:
         if self.jaw_mode not in JAW_MODES:

@@ -166,7 +166,8 @@ class FaceTracker:
     landmark_offsets : ndarray, shape (68, 3), optional
         Added (rig frame, rig units) to the neutral position of whichever vertex each landmark uses,
         the jaw-line silhouette vertices included: neutral calibration
-        (:mod:`solver.fitting.neutral`). Zero by default.
+        (:mod:`solver.fitting.neutral`). Zero by default. Given, the lids' blink measurement
+        (``settings.lid_weight``, :mod:`solver.tracking.lids`) joins the fit.
 
     Notes
     -----
@@ -182,6 +183,11 @@ class FaceTracker:
         self.rig, self.camera, self.prior = rig, camera, prior
         self.landmark_offsets = (np.zeros((68, 3)) if landmark_offsets is None
                                  else np.asarray(landmark_offsets, np.float64).reshape(68, 3))
+        # the lids' blink term reads closure against the performer's rest: only once it is calibrated
+        from .lids import blink_columns
+
+        self._blink_columns = (blink_columns(rig.names) if landmark_offsets is not None
+                               and settings is not None and getattr(settings, "lid_weight", 0.0) > 0 else None)
         self.settings = s = settings if settings is not None else TrackerSettings()
         dt = 1.0 / s.fps
         self.landmark_filter = LandmarkKalman(68, s.landmark_process_noise, s.landmark_measurement_noise, dt)
@@ -342,7 +348,20 @@ class FaceTracker:
         inliers[~self._pnp_mask] = True  # not tested by PnP: keep
         return pose.rvec, pose.tvec, inliers
 
-    def _frame_prior(self):
+    def _frame_prior(self, pts=None, rvec=None, tvec=None):
+        """The frame's prior term: the prior (its temporal term told the previous weights, scaled by
+        ``prior_scale``), plus the lids' blink measurement (:mod:`solver.tracking.lids`) when the
+        rest is calibrated and ``lid_weight`` > 0."""
+        prior = self._prior_term()
+        if self._blink_columns is None or pts is None or rvec is None:
+            return prior
+        from .lids import MeasuredTerm, lid_targets
+
+        neutral, deltas, _ = self._basis()
+        targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K)
+        return MeasuredTerm(targets, self.settings.lid_weight, prior) if targets else prior
+
+    def _prior_term(self):
         prior = self.prior
         if prior is not None:
             if hasattr(prior, "begin_frame") and not self._began:
@@ -365,7 +384,7 @@ class FaceTracker:
         weights = self._fit_weights_arg(weights)
         _, _, basis = self._basis()
         R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))
-        res = fit_weights(None, None, pts, R, tvec, self.camera.K, alpha0, self._frame_prior(),
+        res = fit_weights(None, None, pts, R, tvec, self.camera.K, alpha0, self._frame_prior(pts, rvec, tvec),
                           weights, max_iter=s.fit_iterations, tol=s.fit_tol, damping=s.damping, basis=basis)
         self._last_projected = res.projected
         self._last_prior_energy = res.prior_energy
@@ -377,7 +396,7 @@ class FaceTracker:
         _, _, basis = self._basis()
         R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))
         res, R, t = fit_pose_and_weights(None, None, pts, R, tvec, self.camera.K, alpha0,
-                                         self._frame_prior(), weights, max_iter=s.fit_iterations,
+                                         self._frame_prior(pts, rvec, tvec), weights, max_iter=s.fit_iterations,
                                          tol=s.fit_tol, damping=s.damping, basis=basis)
         self._last_projected = res.projected
         self._last_prior_energy = res.prior_energy

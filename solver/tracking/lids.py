@@ -1,0 +1,87 @@
+"""The lids' own measurement of a blink: each eye's opening, read from its six landmarks against the
+performer's calibrated rest, as a term of the weight fit.
+
+Why: once the rest is calibrated (:mod:`solver.fitting.neutral`) the detected lids still solve as
+too little eyeBlink — ``benchmarks/bench_real.py``: peaks 0.22 of the truth with MediaPipe, 0.18
+with dlib; ``single_face.mp4``'s shut eyes 0.36. The 68-point fit explains a closing lid partly by
+other shapes that move the same points (browDown 0.2 on james's blinks, where the truth has none)
+and the prior pulls the rest back. The eye aspect ratio (Soukupová and Čech 2016; the six lid points'
+height over width, :func:`solver.landmarks.eyes.eye_aspect_ratio`) is a measurement of the lid's
+closure alone: a brow that comes down does not change it.
+
+What (:func:`lid_targets`, :class:`MeasuredTerm`): per eye, at the frame's pose, the aspect ratio of
+the rig's calibrated rest projected (``r``), of the rest with that eye's eyeBlink shape at 1 (``c``)
+and of the detected lids (``o``) give the closure the lids show, ``(r − o)/(r − c)`` clipped to 0..1;
+the fit adds ``κ·(α_blink − closure)²`` for both eyes. The landmark data and the prior still
+decide the other shapes, and κ how far the lids' reading counts against them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..landmarks.eyes import EYE_POINTS, eye_aspect_ratio
+from ..names import shape_key
+from .pose import project
+
+#: The rig's shapes that close each eye (row 0 the performer's right eye, iBUG 36–41).
+BLINK_SHAPES = ("eyeBlinkRight", "eyeBlinkLeft")
+
+
+def blink_columns(names: list[str]) -> tuple[int, int] | None:
+    """The rig's eyeBlink shape positions (right eye, left eye) in any naming, or None."""
+    keys = [shape_key(n) for n in names]
+    want = [shape_key(n) for n in BLINK_SHAPES]
+    if not all(w in keys for w in want):
+        return None
+    return keys.index(want[0]), keys.index(want[1])
+
+
+def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int], points: np.ndarray,
+                rvec, tvec, K: np.ndarray) -> list[tuple[int, float]]:
+    """``[(shape position, closure 0..1), …]`` for the eyes whose lids can be read this frame.
+
+    Parameters
+    ----------
+    neutral : ndarray, shape (68, 3)
+        The landmarks' calibrated rest (the tracker's basis neutral, offsets included).
+    deltas : ndarray, shape (N, 68, 3)
+        The shapes' deltas at the landmarks.
+    columns : (int, int)
+        :func:`blink_columns` of the rig.
+    points : ndarray, shape (68, 2)
+        The frame's landmarks (pixels, undistorted).
+    rvec, tvec, K
+        The frame's pose and the camera matrix.
+    """
+    rest = project(neutral, rvec, tvec, K)
+    out = []
+    for e, col in enumerate(columns):
+        idx = EYE_POINTS[e]
+        shut = project(neutral[idx] + deltas[col, idx], rvec, tvec, K)
+        r, c, o = eye_aspect_ratio(rest[idx]), eye_aspect_ratio(shut), eye_aspect_ratio(points[idx])
+        if r - c > 1e-6 and np.isfinite(o):
+            out.append((int(col), float(np.clip((r - o) / (r - c), 0.0, 1.0))))
+    return out
+
+
+class MeasuredTerm:
+    """``E(α) = κ·Σ (α_i − target_i)²`` over a few shapes: a measurement of them, as a prior term
+    (``value_grad_hess``), optionally added to another prior (``base``)."""
+
+    def __init__(self, targets: list[tuple[int, float]], weight: float, base=None) -> None:
+        self.targets, self.weight, self.base = list(targets), float(weight), base
+
+    def value_grad_hess(self, alpha: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        n = len(alpha)
+        if self.base is not None:
+            E, g, H = self.base.value_grad_hess(alpha)
+            g, H = np.array(g, np.float64), np.array(H, np.float64)
+        else:
+            E, g, H = 0.0, np.zeros(n), np.zeros((n, n))
+        for i, t in self.targets:
+            d = float(alpha[i]) - t
+            E += self.weight * d * d
+            g[i] += 2.0 * self.weight * d
+            H[i, i] += 2.0 * self.weight
+        return float(E), g, H

@@ -1,0 +1,86 @@
+"""The lids' own blink measurement (solver.tracking.lids): the closure read from the eye aspect
+ratio against the calibrated rest, and the fit term that lets it count against look-alike shapes."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from solver.geometry.camera import Camera
+from solver.prior.terms import RidgePrior
+from solver.rig import Rig
+from solver.session import CaptureSession
+from solver.settings import CaptureSettings
+from solver.take import TakeSource
+from solver.tracking.lids import MeasuredTerm, blink_columns, lid_targets
+from solver.tracking.pose import project
+from tests.solver.synthetic_eyes import FRONTAL, face_landmarks
+
+CAMERA = Camera.guess(640, 480)
+T_FRONT = np.array([0.0, 0.0, 40.0])
+RVEC = cv2.Rodrigues(FRONTAL)[0].ravel()
+NAMES = ["eyeBlinkRight", "eyeBlinkLeft", "browDownRight", "browDownLeft", "jawOpen"]
+
+
+def lid_rig() -> Rig:
+    """68 landmarks with shaped eyes; eyeBlink closes each upper lid onto the lower one; browDown
+    lowers the brows and, as ICT's does, the upper lid by 40 % of a blink (a look-alike)."""
+    L = face_landmarks()
+    D = np.zeros((len(NAMES), 68, 3))
+    for e, (upper, lower, brows) in enumerate([((37, 38), (41, 40), range(17, 22)),
+                                               ((43, 44), (47, 46), range(22, 27))]):
+        for u, lo in zip(upper, lower):
+            D[e, u, 1] = L[lo, 1] - L[u, 1]
+            D[2 + e, u, 1] = 0.4 * (L[lo, 1] - L[u, 1])
+        D[2 + e, list(brows), 1] = -0.5
+    D[4, 48:68, 1] = -np.linspace(0.2, 1.0, 20)
+    return Rig(L, D, NAMES, landmark_vertices=np.arange(68))
+
+
+def test_blink_columns_and_closure_targets():
+    rig = lid_rig()
+    assert blink_columns(rig.names) == (0, 1) and blink_columns(["jawOpen"]) is None
+    assert blink_columns(["eyeBlink_R", "eyeBlink_L"]) == (0, 1)          # ICT's spelling
+    N, D = rig.neutral.astype(float), rig.deltas.astype(float)
+    for w, brow in [(0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (0.0, 1.0)]:
+        pts = project(N + w * (D[0] + D[1]) + brow * (D[2] + D[3]), RVEC, T_FRONT, CAMERA.K)
+        got = dict(lid_targets(N, D, (0, 1), pts, RVEC, T_FRONT, CAMERA.K))
+        want = w if brow == 0 else 0.4       # a brow that lowers the lid reads as what it shows
+        assert got[0] == pytest.approx(want, abs=0.03) and got[1] == pytest.approx(want, abs=0.03)
+
+
+def test_measured_term_gradient_and_base():
+    term = MeasuredTerm([(0, 0.7), (2, 0.1)], 5.0, RidgePrior(2.0))
+    a = np.array([0.2, 0.4, 0.3])
+    E, g, H = term.value_grad_hess(a)
+    eps = 1e-6
+    num = [(term.value_grad_hess(a + eps * np.eye(3)[i])[0] - E) / eps for i in range(3)]
+    np.testing.assert_allclose(g, num, atol=1e-4)
+    assert E == pytest.approx(5 * (0.5 ** 2 + 0.2 ** 2) + 2.0 * a @ a)
+    assert H[0, 0] == pytest.approx(10.0 + 4.0) and H[1, 1] == pytest.approx(4.0)
+
+
+def test_the_lids_measurement_wins_the_blink_back_from_a_look_alike():
+    """A take whose eyes blink (no brow motion) on a rig where browDown also lowers the lids: with the
+    lids' term the solved blink comes closer to the truth than without it."""
+    rig = lid_rig()
+    T = 60
+    W = np.zeros((T, len(NAMES)))
+    W[20:26, :2] = 0.9
+    W[40:50, 4] = 0.6
+    rng = np.random.default_rng(0)
+    pts = np.array([project(rig.neutral + np.tensordot(W[k], rig.deltas, axes=1), RVEC, T_FRONT, CAMERA.K)
+                    + rng.normal(0, 0.2, (68, 2)) for k in range(T)])
+
+    def solve(lid_weight):
+        s = CaptureSettings(jaw_mode="fixed", gaze=False, lid_weight=lid_weight)
+        take = TakeSource.from_arrays(pts, np.arange(T) / 30.0)
+        take.neutral_frames = list(range(10))
+        return CaptureSession(rig, CAMERA, RidgePrior(200.0), s).run(take)   # a prior that shrinks
+
+    without, with_term = solve(0.0), solve(1000.0)
+    short = [0.9 - r.weights[20:26, :2].max(axis=0).mean() for r in (without, with_term)]
+    assert short[1] < 0.5 * short[0]                                # the peak comes back
+    assert with_term.weights[20:26, 2:4].max() < 0.1                # not explained by the brows
+    assert np.abs(with_term.weights[:10, :2]).max() < 0.05           # the rest stays open
