@@ -159,7 +159,19 @@ def landmark_modes(samples: np.ndarray, bandwidth: float = MODE_BANDWIDTH, itera
     return m
 
 
-def rest_candidates(samples: np.ndarray, times: np.ndarray, seed: int = 0) -> dict[str, np.ndarray]:
+def farthest_points(X: np.ndarray, k: int) -> np.ndarray:
+    """(k, D) rows of ``X`` spread by farthest-point sampling from the row nearest the median: a
+    k-means start with no random numbers, so the clusters (and the rest chosen from them) do not
+    change with a NumPy or SciPy release's random streams."""
+    chosen = [int(np.argmin(((X - np.median(X, axis=0)) ** 2).sum(1)))]
+    d = ((X - X[chosen[0]]) ** 2).sum(1)
+    for _ in range(k - 1):
+        chosen.append(int(np.argmax(d)))
+        d = np.minimum(d, ((X - X[chosen[-1]]) ** 2).sum(1))
+    return X[chosen].copy()
+
+
+def rest_candidates(samples: np.ndarray, times: np.ndarray) -> dict[str, np.ndarray]:
     """Candidate rests, name → (68, 3) offsets, from a take's :func:`lifted_residuals` ``samples``
     (F, 68, 3) at ``times`` (F,): no offsets (the rig's own neutral: a performer with the rig's face,
     or a take that never rests), the :func:`landmark_modes` over every frame, over the first
@@ -175,7 +187,7 @@ def rest_candidates(samples: np.ndarray, times: np.ndarray, seed: int = 0) -> di
     k = min(CLUSTERS, len(samples) // 5)
     if k >= 2:
         X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
-        _, label = kmeans2(X, k, seed=seed, minit="++")
+        _, label = kmeans2(X, farthest_points(X, k), minit="matrix")
         for c in range(k):
             n = int((label == c).sum())
             if n >= max(5, MIN_CLUSTER_FRACTION * len(samples)):

@@ -76,11 +76,18 @@ def _solve(d: Path, out: str, *extra) -> np.ndarray:
     return np.column_stack([take.weights, take.head_ypr])
 
 
+#: The pinned solves mark their rest: a rest *found* by neutral calibration is a choice among
+#: candidates (solver.fitting.neutral), and a near-tie can go the other way with another numpy or
+#: scipy release (weights then differ by ~0.05 instead of 1e-7); marked frames keep every number a
+#: continuous function of the inputs. The found rest is tested in tests/solver/fitting/test_neutral.py.
+REST = ["--neutral-frames", "0-4"]
+
+
 @pytest.mark.parametrize("label, extra", [
-    ("solve_default_prior", ["--prior", "prior.npz"]),
+    ("solve_default_prior", ["--prior", "prior.npz", *REST]),
     ("solve_ridge_fixed_jaw", ["--prior-method", "ridge", "--lambda", "5", "--jaw-mode", "fixed"]),
     ("solve_no_prior_downweight", ["--no-prior", "--jaw-mode", "downweight"]),
-    ("solve_paper_prior", ["--prior", "prior.npz", "--prior-method", "paper"]),
+    ("solve_paper_prior", ["--prior", "prior.npz", "--prior-method", "paper", *REST]),
 ])
 def test_solve_cli_pinned(case, label, extra):
     extra = [str(case / e) if e.endswith(".npz") else e for e in extra]
@@ -115,7 +122,7 @@ def test_batch_keys_pinned(case):
     r = subprocess.run([sys.executable, "-m", "facecap_addon.batch", "--blend", str(blend), "--video", str(video),
                         "--landmarks", str(case / "lm.csv"), "--rig-object", "Face",
                         "--landmark-vertices", str(case / "lmv.json"), "--camera", str(case / "cam.json"),
-                        "--prior", str(case / "prior.npz"), "--head-pose", "object", "--out", str(out)],
+                        "--prior", str(case / "prior.npz"), "--head-pose", "object", *REST, "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     dump = (
