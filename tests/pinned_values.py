@@ -16,9 +16,11 @@ RECORD = os.environ.get("FACECAP_RECORD_PINNED") == "1"
 # decimals) ...
 ATOL = 2e-10
 # ... and to this with other numpy/scipy/OpenCV releases (the Blender version matrix: numpy 2.5,
-# scipy 1.18 and OpenCV 5.1 round differently, up to 4e-7 here), still far below any change of
+# scipy 1.18 and OpenCV 5.1 round differently, up to 4e-7 in one solve; neutral calibration's two
+# passes, the second on landmark offsets averaged by a mean shift over the rest frames, carry that
+# to 3.4e-5 in the weights and 6.1e-5 in the batch's float32 keys), still far below any change of
 # behaviour (a changed default or algorithm moves these values by 1e-3 or more).
-ATOL_OTHER_LIBRARIES = 1e-5
+ATOL_OTHER_LIBRARIES = 1e-4
 ENVIRONMENT_KEY = "_environment"
 
 

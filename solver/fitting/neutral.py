@@ -75,9 +75,12 @@ MODE_BANDWIDTH = 0.5
 #: :func:`rest_candidates`: the take's first this-many seconds make one candidate.
 FIRST_SECONDS = 1.0
 #: :func:`rest_candidates`: k-means clusters of similar frames, each a candidate when it holds at
-#: least :data:`MIN_CLUSTER_FRACTION` of the frames (and 5 frames).
+#: least :data:`MIN_CLUSTER_FRACTION` of the frames (and 5 frames): a rest is a state the face
+#: returns to, not a few frames in passing (on ``face_noface.mov`` with dlib a 5-frame cluster of a
+#: smile starting, with a low residual, beat the true rest; the true rests of the shared clips hold
+#: 15 % of the frames or more).
 CLUSTERS = 4
-MIN_CLUSTER_FRACTION = 0.05
+MIN_CLUSTER_FRACTION = 0.15
 
 
 def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
