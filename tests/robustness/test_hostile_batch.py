@@ -90,7 +90,7 @@ def test_batch_take_without_a_face_warns_and_bakes_nothing(batch_case, tmp_path)
 def test_batch_sigterm_exits_143_and_writes_nothing(batch_case, tmp_path):
     """SIGTERM while the batch detects landmarks: exit 143, one line, no .blend, no temporary file."""
     pytest.importorskip("dlib")
-    video = write_flat_video(tmp_path / "long.mp4", 600)
+    video = write_flat_video(tmp_path / "long.mp4", 3000)   # faceless frames go fast: long enough to be signalled
     out = tmp_path / "o.blend"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "facecap_addon.batch", "--blend", str(batch_case / "rigs.blend"),
@@ -99,7 +99,7 @@ def test_batch_sigterm_exits_143_and_writes_nothing(batch_case, tmp_path):
     for line in proc.stdout:  # wait until the take has started
         if "take 1/1" in line:
             break
-    time.sleep(1.0)
+    time.sleep(0.5)
     assert proc.poll() is None
     proc.send_signal(signal.SIGTERM)
     _rest, stderr = proc.communicate(timeout=300)
