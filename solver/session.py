@@ -43,8 +43,9 @@ from .take import TakeSource
 REST_TRIAL_FRAMES = 100
 #: :meth:`CaptureSession._choose_rest` scores a candidate rest by its trial's mean prior energy per
 #: landmark plus this × its mean squared reprojection error (px²). The energy tells the true rest
-#: of a take that smiles most of the time (``single_face.mp4``: 0.67 against 1.31 px² for the
-#: smile taken as rest, whose residual is lower, 1.42 against 1.79 px²); the residual tells a face
+#: of a take that smiles most of the time (``single_face.mp4``: the true rest has the lower energy,
+#: the smile taken as rest the lower residual — seen in a one-off probe of the candidates, and
+#: checked by the hand labels of ``benchmarks/check_labels.py``); the residual tells a face
 #: that needs no calibration (a performer with the rig's face, expressing throughout: its own
 #: neutral fits to < 1 px, any found rest leaves 3 px that no weight can explain). 0.25 keeps both.
 REST_DATA_WEIGHT = 0.25
@@ -149,7 +150,7 @@ class CaptureSession:
         the marked neutral frames or the best of :func:`~solver.fitting.neutral.rest_candidates`
         (:meth:`_choose_rest`), and the take is solved again with the tracker's landmark offsets."""
         first = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings), settings,
-                                       take.label, chunk, "neutral calibration: frame")
+                                       take.label, chunk, "neutral calibration: frame" if neutral else "frame")
         if not neutral:
             return first
         from .fitting.neutral import neutral_offsets

@@ -14,8 +14,8 @@ against the rig's *neutral* (PnP on the inner points 17–67, weights 0) and tak
 residual: what the pose cannot explain is the face's and the detector's own shape. The jaw-line
 points are measured against the silhouette vertex the tracker would pick at that pose
 (:class:`~solver.tracking.tracker.JawContour`); left out, a jaw narrower than the rig's pulls the
-tracker's pose (5 cm of distance and 8° of pitch on the james clip), which the shapes then make up
-for. Lifted into the head's frame (the pixel offset scaled by the vertex's depth and rotated back by
+tracker's pose (centimetres of distance and degrees of pitch on the james clip of
+``benchmarks/bench_real.py``, in a one-off probe), which the shapes then make up for. Lifted into the head's frame (the pixel offset scaled by the vertex's depth and rotated back by
 the pose, so it turns with the head) and averaged robustly (:func:`landmark_modes`), the residual
 becomes the tracker's ``landmark_offsets``, added to the neutral position of whichever vertex each
 landmark uses. The shape deltas stay the rig's: an expression is read as the change from the

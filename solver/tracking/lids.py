@@ -4,7 +4,8 @@ performer's calibrated rest, as a term of the weight fit.
 Why: once the rest is calibrated (:mod:`solver.fitting.neutral`) the detected lids still solve as
 too little eyeBlink — ``benchmarks/bench_real.py``: peaks 0.22 of the truth with MediaPipe, 0.18
 with dlib; ``single_face.mp4``'s shut eyes 0.36. The 68-point fit explains a closing lid partly by
-other shapes that move the same points (browDown 0.2 on james's blinks, where the truth has none)
+other shapes that move the same points (browDown on james's blinks, where the truth has none; a
+one-off probe)
 and the prior pulls the rest back. The eye aspect ratio (Soukupová and Čech 2016; the six lid points'
 height over width, :func:`solver.landmarks.eyes.eye_aspect_ratio`) is a measurement of the lid's
 closure alone: a brow that comes down does not change it.

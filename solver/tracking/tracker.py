@@ -22,6 +22,7 @@ from ..geometry.camera import Camera
 from ..errors import FacecapError
 from ..fitting.fit import LandmarkBasis, fit_pose_and_weights, fit_weights
 from .kalman import LandmarkKalman, PoseKalman
+from .lids import MeasuredTerm, blink_columns, lid_targets
 from ..geometry.rotations import quat_to_rvec, rvec_to_quat
 from .pose import solve_pnp
 from ..rig import Rig
@@ -184,8 +185,6 @@ class FaceTracker:
         self.landmark_offsets = (np.zeros((68, 3)) if landmark_offsets is None
                                  else np.asarray(landmark_offsets, np.float64).reshape(68, 3))
         # the lids' blink term reads closure against the performer's rest: only once it is calibrated
-        from .lids import blink_columns
-
         self._blink_columns = (blink_columns(rig.names) if landmark_offsets is not None
                                and settings is not None and getattr(settings, "lid_weight", 0.0) > 0 else None)
         self.settings = s = settings if settings is not None else TrackerSettings()
@@ -355,8 +354,6 @@ class FaceTracker:
         prior = self._prior_term()
         if self._blink_columns is None or pts is None or rvec is None:
             return prior
-        from .lids import MeasuredTerm, lid_targets
-
         neutral, deltas, _ = self._basis()
         targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K)
         return MeasuredTerm(targets, self.settings.lid_weight, prior) if targets else prior
