@@ -8,7 +8,7 @@
 2. **Clip** (:func:`solver.evaluation.gaze_clip.write_gaze_clip`): neutral face, small in-plane head
    motion (``head_amount=0.3``), 30 fps, six segments of ``--frames`` frames: lens, look toward the
    performer's left 20°, right 20°, up 15°, down 15°, lens. The irises are moved inside the lid
-   contours by ``r·sin(angle)`` pixels, ``r`` = 0.5 × the eye's corner-to-corner width
+   contours by ``r·sin(angle)`` pixels along the head's own axes (the eye line and across it), ``r`` = 0.5 × the eye's corner-to-corner width
    (:data:`~solver.evaluation.gaze_clip.RADIUS_FRACTION`); the skin stays put, and on up-looks the upper
    lids rise with the eye by `--lid-coupling` × the iris's shift (default 1, as real lids do; 0: still).
 3. **Solved as a user solves**: ``python -m solver solve --video CLIP --rig ICT --format llf

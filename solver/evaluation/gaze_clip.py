@@ -1,10 +1,12 @@
 """Eyes that look around in the detector-in-the-loop clips: the irises moved by a known gaze.
 
 :func:`shift_irises` moves what is inside each eye's 6-point lid contour (iBUG 36–41, 42–47) of a
-frame by ``dx = r·sin(yaw)``, ``dy = r·sin(pitch)`` pixels while the lids and the skin stay put, in
-facecap's gaze convention (:mod:`solver.tracking.gaze`): ``yaw > 0`` looks toward the performer's
-left (ARKit/ICT "Left"), which in a frontal image moves the irises toward image *right* (+x);
-``pitch > 0`` looks down, moving them toward image bottom (+y). ``r``, the iris centre's rotation
+frame by ``r·sin(yaw)`` along the eye line and ``r·sin(pitch)`` across it (the head's own axes,
+:func:`head_axes`) while the lids and the skin stay put, in facecap's gaze convention
+(:mod:`solver.tracking.gaze`, angles in the head's frame): ``yaw > 0`` looks toward the performer's
+left (ARKit/ICT "Left"), which in an upright frontal image moves the irises toward image *right*
+(+x); ``pitch > 0`` looks down, toward image bottom (+y). On a rolled head the shifts turn with the
+eye line (moving along the image's rows there would mix yaw into pitch). ``r``, the iris centre's rotation
 radius in pixels, is :data:`RADIUS_FRACTION` of the eye's corner-to-corner width.
 
 How: the eye's content is made into an "eyeball" image — the pixels inside the lid polygon, and
@@ -45,16 +47,31 @@ SEGMENTS = (("lens", 0.0, 0.0), ("left 20°", 20.0, 0.0), ("right 20°", -20.0, 
             ("up 15°", 0.0, -15.0), ("down 15°", 0.0, 15.0), ("lens", 0.0, 0.0))
 
 
+def head_axes(landmarks68: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The head's own image directions: ``u``, the unit vector from the performer's right outer eye
+    corner (iBUG 36) to the left (45) — "toward the performer's left" — and ``n``, ``u`` turned a
+    quarter toward image down — "down" in the head's frame. On an upright face these are image +x
+    and +y; on a rolled head (the breakingbad photo's eye line slopes 27°) they turn with it, so a
+    yaw moves the irises along the eye line, not along the image's rows."""
+    p = np.asarray(landmarks68, np.float64)
+    d = p[45] - p[36]
+    norm = float(np.linalg.norm(d))
+    u = d / norm if norm > 0 else np.array([1.0, 0.0])
+    return u, np.array([-u[1], u[0]])
+
+
 def iris_offsets(landmarks68: np.ndarray, yaw: float, pitch: float,
                  radius_fraction: float = RADIUS_FRACTION) -> np.ndarray:
     """(2, 2) pixel shifts ``(dx, dy)`` of each eye (row 0 the performer's right eye) for a gaze
-    ``yaw``, ``pitch`` in radians (facecap's convention), ``r`` = ``radius_fraction`` × the eye's
-    corner-to-corner width in ``landmarks68``."""
+    ``yaw``, ``pitch`` in radians (facecap's convention, in the head's frame): ``r·sin(yaw)`` along
+    the eye line and ``r·sin(pitch)`` across it (:func:`head_axes`), ``r`` = ``radius_fraction`` ×
+    the eye's corner-to-corner width in ``landmarks68``."""
     p = np.asarray(landmarks68, np.float64)
+    u, n = head_axes(p)
     out = np.zeros((2, 2))
     for e, idx in enumerate(LID_CONTOURS):
         r = radius_fraction * float(np.linalg.norm(p[idx[3]] - p[idx[0]]))
-        out[e] = (r * np.sin(yaw), r * np.sin(pitch))
+        out[e] = r * np.sin(yaw) * u + r * np.sin(pitch) * n
     return out
 
 
@@ -81,12 +98,14 @@ def shift_irises(frame: np.ndarray, landmarks68: np.ndarray, yaw: float, pitch: 
         raise FacecapError(f"landmarks68 must be 68 finite (x, y) points, got shape {p.shape}")
     out = img.astype(np.float32)
     shifts = iris_offsets(p, yaw, pitch, radius_fraction)
+    _, down = head_axes(p)
     h, w = img.shape[:2]
     for idx, (dx, dy) in zip(LID_CONTOURS, shifts):
         poly = p[list(idx)]
         opened = poly.copy()
-        if lid_coupling > 0 and dy < 0:          # the two upper-lid points (iBUG 37, 38 / 43, 44)
-            opened[1:3, 1] += lid_coupling * dy
+        rise = float(np.dot((dx, dy), down))     # the shift's "down" component in the head's frame
+        if lid_coupling > 0 and rise < 0:        # the two upper-lid points (iBUG 37, 38 / 43, 44)
+            opened[1:3] += lid_coupling * rise * down
         pad = int(np.ceil(max(abs(dx), abs(dy)))) + 3
         x0, y0 = np.maximum(np.floor(poly.min(0)).astype(int) - pad, 0)
         x1, y1 = np.minimum(np.ceil(poly.max(0)).astype(int) + pad + 1, (w, h))

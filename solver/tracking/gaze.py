@@ -28,7 +28,13 @@ direction from the centre, rotated into the head's frame, is the gaze.
 barely diverging), each with a constant-velocity Kalman filter (:class:`ConstantVelocityKalman`,
 the project's :class:`~solver.tracking.kalman.PolyKalman` in plain floats). One
 eye alone updates the conjugate gaze with the last vergence and leaves the vergence alone, so one
-lost or wrong iris cannot make the two eyes fly apart.
+lost or wrong iris cannot make the two eyes fly apart. Each eye counts by its trust — the detector's
+confidence times :func:`eye_visibility` (on a turned head the far eye, foreshortened and cut by the
+nose, counts little) — both in the two eyes' average and as the measurement's variance
+(``measurement_noise² / trust``, trust 1 for two fully trusted eyes, ½ for one), so a lone doubtful
+eye nudges the estimate instead of setting it. Two eyes that disagree beyond
+:data:`DISAGREEMENT_DEG` cannot both be right: the one clearly nearer the estimate is kept. A raw
+gaze beyond :data:`MAX_EYE_ROTATION_DEG` from the head's axis is dropped.
 
 **Calibration** (:func:`calibrate_model`, then :func:`calibration_offset`): looking into the lens
 is the reference. Per performer the eyeballs are moved, then a constant per eye and angle is chosen so that the frames where the performer looks into
@@ -64,6 +70,19 @@ CENTRE_DEPTH = 5.0 / 30.0
 VERGENCE_LIMITS_DEG = (-3.0, 15.0)
 #: Angles at which an eyeLook weight reaches 1 (horizontal In/Out, vertical Up/Down), degrees.
 EYELOOK_FULL_DEG = (34.4, 31.8)
+#: Two eyes whose angles differ by more than this beyond the vergence limits (degrees, yaw or
+#: pitch) cannot both be right: the filter then takes the one that agrees with its own prediction,
+#: if it is clearly the nearer (:class:`GazeFilter`).
+DISAGREEMENT_DEG = 20.0
+#: Farthest a raw gaze may point from the head's forward axis, degrees. No eye turns this far (the
+#: human oculomotor range is ~50–55°, Guitton & Volle 1987), so a raw gaze beyond it is a wrong
+#: iris: dlib's pupil found on a corner or a lash line, whose ray misses the eyeball and whose
+#: silhouette point then faces ~90° from the lens — on a turned head, into the head (yaw −95° …
+#: +164° on several frames of each segment of the near eye in ``benchmarks/bench_gaze_clips.py``'s
+#: breakingbad clip with dlib). It is dropped and the filter holds. Not the physiological 55°: the
+#: eyeball model reads large angles larger than they are, and that clip's 20° look on a head turned
+#: 41° (61°) is then cut too (at 60°, dlib's signs were right in 10 of the 12 segments, not 12).
+MAX_EYE_ROTATION_DEG = 90.0
 #: Eye centres with a confidence below this are ignored.
 MIN_CONFIDENCE = 0.2
 #: :func:`blink_frames`: an eye below this fraction of its take's median aspect ratio is shut
@@ -187,7 +206,7 @@ def raw_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rv
         lens = -centre / np.linalg.norm(centre, axis=1, keepdims=True)
         head = np.einsum("tji,tj->ti", R, g), np.einsum("tji,tj->ti", R, lens)   # Rᵀ·v
         use = (~bad & np.isfinite(eyes[:, e]).all(axis=1) & (eyes[:, e, 2] >= MIN_CONFIDENCE)
-               & (centre[:, 2] > 0))
+               & (centre[:, 2] > 0) & (head[0][:, 2] >= math.cos(math.radians(MAX_EYE_ROTATION_DEG))))
         out[use, e, :2] = _ypr(head[0][use])
         out[use, e, 2:] = _ypr(head[1][use])
     return out
@@ -242,7 +261,8 @@ class ConstantVelocityKalman:
         self.p01 = 0.0
         return self.predict(time)
 
-    def update(self, z, time: float | None = None) -> list[float]:
+    def update(self, z, time: float | None = None, trust: float = 1.0) -> list[float]:
+        """Filter in the measurement ``z``, whose variance is ``measurement_noise² / trust``."""
         if not self.initialized:
             self._dt(time)
             self.x, self.v = [float(c) for c in z], [0.0] * self.dim
@@ -251,7 +271,7 @@ class ConstantVelocityKalman:
             self.initialized = True
             return list(self.x)
         self.predict(time)
-        s = self.p00 + self.r2
+        s = self.p00 + self.r2 / max(float(trust), 1e-3)
         k0, k1 = self.p00 / s, self.p01 / s
         innov = [float(c) - x for c, x in zip(z, self.x)]
         self.x = [x + k0 * i for x, i in zip(self.x, innov)]
@@ -278,6 +298,7 @@ class GazeFilter:
         self.verg = ConstantVelocityKalman(1, process_noise / 4, measurement_noise * 2, dt)
         self.limits = tuple(math.radians(v) for v in vergence_limits_deg)
         self.max_lost = int(max_lost)
+        self.disagreement = math.radians(DISAGREEMENT_DEG)
         self.lost = 0
 
     def reset(self) -> None:
@@ -300,15 +321,39 @@ class GazeFilter:
                 return np.full((2, 2), np.nan)
             return self._eyes(self.conj.hold(time), self._vergence(time))
         self.lost = 0
+        if all(seen) and self.conj.initialized:
+            seen = self._plausible(ry, rp, ly, lp, time)
+        w0, w1 = (min(max(float(c), 1e-3), 1.0) for c in confidence)
         if all(seen):
-            w0, w1 = (max(float(c), 1e-3) for c in confidence)
             conj = ((w0 * ry + w1 * ly) / (w0 + w1), (w0 * rp + w1 * lp) / (w0 + w1))
             v = self.verg.update([min(max(ry - ly, self.limits[0]), self.limits[1])], time)[0]
+            trust = 0.5 * (w0 + w1)
         else:
             v = self._vergence(time)
             # one eye: the conjugate gaze it implies with the last vergence (right = conj + v/2)
             conj = (ry - 0.5 * v, rp) if seen[0] else (ly + 0.5 * v, lp)
-        return self._eyes(self.conj.update(conj, time), v)
+            trust = 0.5 * (w0 if seen[0] else w1)
+        return self._eyes(self.conj.update(conj, time, trust), v)
+
+    def _plausible(self, ry: float, rp: float, ly: float, lp: float, time) -> tuple[bool, bool]:
+        """Which eyes to use when both are seen: both, unless they disagree by more than
+        :data:`DISAGREEMENT_DEG` beyond the vergence limits — then only the eye whose conjugate gaze
+        lies nearer the filter's last estimate, when it is at most half as far as the other's (a
+        wrong iris, e.g. the pupil found at a corner, against a consistent one); an even split
+        keeps both, so a persistent disagreement is still averaged and held to the vergence limits."""
+        diff = ry - ly
+        gap = max(abs(diff - min(max(diff, self.limits[0]), self.limits[1])), abs(rp - lp))
+        if gap <= self.disagreement:
+            return True, True
+        v = self.verg.x[0] if self.verg.initialized else 0.0
+        cy, cp = self.conj.x
+        far_r = math.hypot(ry - 0.5 * v - cy, rp - cp)
+        far_l = math.hypot(ly + 0.5 * v - cy, lp - cp)
+        if far_r <= 0.5 * far_l:
+            return True, False
+        if far_l <= 0.5 * far_r:
+            return False, True
+        return True, True
 
     @staticmethod
     def _eyes(c, v: float) -> np.ndarray:
@@ -429,6 +474,28 @@ def eye_openness(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray |
     return ear
 
 
+def eye_visibility(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(T, 2) how much each eye's iris is trusted against the other's in the conjugate gaze: the
+    square of its visible corner-to-corner width over the wider eye's (1 for the wider eye; NaN on
+    lost frames or incomplete landmarks; None without landmarks).
+
+    Why: on a turned head the far eye's opening is foreshortened and cut by the nose, and both the
+    detector's iris and its lid points there degrade. Weighting each eye's angle as an inverse
+    variance whose error grows like 1 / width keeps the near eye in charge: on
+    ``benchmarks/bench_gaze_clips.py``'s breakingbad clip (head turned 41°, the far eye 0.44 of the
+    near eye's width with MediaPipe) the far eye alone reads a right-look as +10° yaw (left), the
+    near eye −22°. Equal-sized eyes keep equal weights."""
+    from ..landmarks.eyes import EYE_POINTS
+
+    if landmarks is None or len(landmarks) == 0:
+        return None
+    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    width = np.stack([np.linalg.norm(pts[:, idx[0]] - pts[:, idx[3]], axis=1) for idx in EYE_POINTS], axis=1)
+    width[np.asarray(lost, bool)] = np.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (width / width.max(axis=1, keepdims=True)) ** 2
+
+
 def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
                  margin_seconds: float = BLINK_MARGIN_SECONDS) -> np.ndarray | None:
     """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
@@ -517,7 +584,11 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     model, raw = calibrate_model(model, raw, mask, solve)
     offset = calibration_offset(raw, mask)
     fps = result.settings.fps if result.settings is not None else 30.0
-    result.gaze = smooth_gaze(raw[:, :, :2] - offset, E[:, :, 2], result.times, fps)
+    trust = E[:, :, 2]
+    visible = eye_visibility(result.landmarks, result.lost)
+    if visible is not None:
+        trust = trust * np.where(np.isfinite(visible), visible, 1.0)
+    result.gaze = smooth_gaze(raw[:, :, :2] - offset, trust, result.times, fps)
     result.gaze_offset = offset
     columns = eyelook_columns(result.names)
     if columns:

@@ -69,6 +69,25 @@ def test_yaw_toward_performers_left_moves_irises_to_image_right():
     assert (d[:, 1] > 0).all() and np.allclose(d[:, 0], 0.0)
 
 
+def test_a_rolled_head_moves_the_irises_along_its_own_eye_line():
+    """The breakingbad photo's eye line slopes 27°: a yaw must move the irises along that line (the
+    head's frame), and a pitch across it, or the clip's truth mixes yaw into pitch."""
+    img, pts = synthetic_eyes()
+    roll = np.deg2rad(-27.0)
+    centre = np.array([W / 2, H / 2])
+    rot = np.array([[np.cos(roll), -np.sin(roll)], [np.sin(roll), np.cos(roll)]])
+    rolled = (pts - centre) @ rot.T + centre
+    u = rot @ np.array([1.0, 0.0])
+    n = rot @ np.array([0.0, 1.0])
+    r = 0.5 * 2 * HALF_W
+    for yaw, pitch in ((20.0, 0.0), (0.0, -15.0)):
+        d = iris_offsets(rolled, np.deg2rad(yaw), np.deg2rad(pitch))
+        want = r * np.sin(np.deg2rad(yaw)) * u + r * np.sin(np.deg2rad(pitch)) * n
+        np.testing.assert_allclose(d, [want, want], atol=1e-9)
+    # upright faces keep the image axes
+    np.testing.assert_allclose(iris_offsets(pts, np.deg2rad(20.0), 0.0)[:, 1], 0.0, atol=1e-12)
+
+
 def test_zero_gaze_changes_nothing_and_bad_landmarks_fail():
     img, pts = synthetic_eyes()
     assert np.abs(shift_irises(img, pts, 0.0, 0.0).astype(int) - img).max() <= 1

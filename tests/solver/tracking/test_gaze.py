@@ -16,7 +16,8 @@ from solver.rig import Rig
 from solver.session import CaptureSession
 from solver.settings import CaptureSettings
 from solver.take import TakeSource
-from solver.tracking.gaze import (EYELOOK_SHAPES, EyeModel, GazeFilter, calibration_offset, eyelook_columns,
+from solver.tracking.gaze import (EYELOOK_SHAPES, MAX_EYE_ROTATION_DEG, ConstantVelocityKalman, EyeModel,
+                                  GazeFilter, calibration_offset, eye_visibility, eyelook_columns,
                                   eyelook_weights, gaze_from_livelink, livelink_eye_ypr, solve_gaze)
 from tests.solver.synthetic_eyes import K, SIZE, face_landmarks, render
 
@@ -94,6 +95,69 @@ def test_filter_couples_the_eyes_so_a_lost_iris_does_not_flip():
     for k in range(60, 60 + 11):                   # no eye for longer than max_lost: nothing
         out = f2.step(np.full((2, 2), np.nan), np.zeros(2), k / 30)
     assert np.isnan(out).all()
+
+
+def test_a_wrong_iris_against_a_steady_one_is_not_averaged_in():
+    """dlib's pupil found on a corner reads a gaze 60–100° off while the other eye agrees with the
+    track: the filter keeps the consistent eye instead of splitting the difference."""
+    f = GazeFilter(30.0)
+    for k in range(30):
+        out = f.step(np.array([[0.3, 0.1], [0.3, 0.1]]), np.ones(2), k / 30)
+    for k in range(30, 33):
+        out = f.step(np.array([[0.3, 0.1], [-1.2, 0.8]]), np.ones(2), k / 30)
+    np.testing.assert_allclose(out[:, 0].mean(), 0.3, atol=0.01)
+    np.testing.assert_allclose(out[:, 1], 0.1, atol=0.01)
+    # without the rule the average (−0.45 rad of conjugate yaw) would have pulled the estimate away
+    g = GazeFilter(30.0)
+    g.disagreement = math.inf
+    for k in range(33):
+        bad = k >= 30
+        ref = g.step(np.array([[0.3, 0.1], [-1.2 if bad else 0.3, 0.8 if bad else 0.1]]), np.ones(2), k / 30)
+    assert ref[:, 0].mean() < 0.0
+
+
+def test_a_doubtful_eye_alone_nudges_the_estimate_and_a_far_eye_counts_less():
+    def after_jump(trust: float) -> float:
+        f = GazeFilter(30.0)
+        for k in range(30):
+            f.step(np.zeros((2, 2)), np.ones(2), k / 30)
+        out = f.step(np.array([[0.3, 0.0], [np.nan, np.nan]]), np.array([trust, 0.0]), 1.0)
+        return float(out[0, 0])
+
+    assert 0 < after_jump(0.1) < 0.5 * after_jump(1.0)
+    # the Kalman step: variance measurement_noise² / trust
+    a, b = ConstantVelocityKalman(1, 1.0, 0.1, 1 / 30), ConstantVelocityKalman(1, 1.0, 0.1, 1 / 30)
+    for kf in (a, b):
+        kf.update([0.0], 0.0)
+    assert a.update([1.0], 1 / 30, trust=0.25)[0] < b.update([1.0], 1 / 30)[0]
+    # visibility: the square of each eye's width over the wider one's
+    pts = np.zeros((2, 68, 2))
+    pts[:, 39, 0], pts[:, 42, 0], pts[:, 45, 0] = 30.0, 50.0, 80.0       # 30 px and 30 px
+    pts[1, 39, 0] = 15.0                                                 # the right eye half as wide
+    vis = eye_visibility(pts, np.array([False, False]))
+    np.testing.assert_allclose(vis, [[1.0, 1.0], [0.25, 1.0]])
+    assert np.isnan(eye_visibility(pts, np.array([True, False]))[0]).all()
+    assert eye_visibility(None, np.zeros(0, bool)) is None
+
+
+def test_a_gaze_facing_into_the_head_is_dropped():
+    """An iris point outside the eyeball's silhouette on a head turned 50° gives a 'gaze' more than
+    90° from the head's axis: dropped (NaN), not kept as a wild angle."""
+    L = face_landmarks()
+    model = EyeModel.from_corners(L)
+    head = np.array([0.0, np.radians(50.0), 0.0])
+    tvec = np.array([0.0, 0.0, 60.0])
+    # project the eyeball centres, then put the iris points well outside the eyeball's silhouette
+    # on the side facing away from the camera
+    import cv2
+
+    centres, _ = cv2.projectPoints(model.centres, head, tvec, K, None)
+    centres = centres.reshape(2, 2)
+    r_px = model.radius[0] * K[0, 0] / tvec[2]
+    eyes = np.c_[centres + [[-3 * r_px, 0.0]] * 2, np.ones(2)]
+    got = solve_gaze(model, eyes, None, head, tvec, K)
+    assert np.isnan(got[:, :2]).all(), np.degrees(got)
+    assert MAX_EYE_ROTATION_DEG < 180
 
 
 def test_eyelook_weights_signs_and_scale():
