@@ -144,6 +144,10 @@ def paper_log_lambda(kde: KDEPrior, weights: np.ndarray, relative: float) -> flo
     return float(math.log(relative) + np.median(kde.log_density(np.asarray(weights, dtype=np.float64))))
 
 
+#: :meth:`GaussianPrior.at_rest`: λ of the prior at a calibrated rest, as a fraction of λ.
+AT_REST_LAMBDA_SCALE = 0.5
+
+
 class GaussianPrior:
     """``E(α) = λ/2 · (α−μ)ᵀ Σ⁻¹ (α−μ)``: −λ·log of a Gaussian fitted to the training weights.
 
@@ -157,6 +161,8 @@ class GaussianPrior:
         self.mean = np.asarray(mean, dtype=np.float64)
         self.lam = float(lam)
         self.tau = float(tau)
+        self.min_std = float(min_std)
+        self.train_cov = np.asarray(cov, dtype=np.float64)   # before the floor and τ (for at_rest)
         self.cov = floored_covariance(cov, min_std, self.tau)
         c = cholesky(self.cov, lower=True)
         n = len(self.mean)
@@ -174,18 +180,39 @@ class GaussianPrior:
         return float(self._log_norm - 0.5 * d @ self.precision @ d)
 
     def at_rest(self) -> "GaussianPrior":
-        """The same prior centred at the rest (α = 0), for weights measured from a calibrated rest.
+        """The prior for weights measured from a calibrated rest: centred at α = 0, without the
+        rest-offset inflation τ, and with λ × :data:`AT_REST_LAMBDA_SCALE`.
 
-        The training takes' mean is not a rest: ARKit reports a resting face with eyeBlink ~0.3,
-        browInnerUp ~0.2 (the bundled prior's mean). Without a known rest that mean is the best
-        guess of the performer's; once neutral calibration has made the performer's rest the rig's
-        neutral (:mod:`solver.fitting.neutral`), the mean would pull every resting frame toward
-        that face: ``benchmarks/bench_real.py`` with marked neutral frames, true-neutral mean |w|
-        0.076 → 0.038 and 3D error 0.143 → 0.111 cm (MediaPipe) when centred at rest.
+        Why centred at 0: the training takes' mean is not a rest. ARKit reports a resting face with
+        eyeBlink ~0.3, browInnerUp ~0.2 (the bundled prior's mean). Once neutral calibration has
+        made the performer's rest the rig's neutral (:mod:`solver.fitting.neutral`), that mean
+        would pull every resting frame toward that face (``benchmarks/bench_real.py`` with marked
+        neutral frames, MediaPipe: true-neutral mean |w| 0.076 → 0.038, 3D error 0.143 → 0.111 cm).
+
+        Why without τ: τ stands for a new performer's unknown resting offset, which the
+        calibration has just measured. Kept, it widened the rarely used shapes the most
+        (cheekPuff, jawForward: σ 0.06 → 0.12), and those are the ones that fire falsely.
+
+        Why a lighter λ: with τ gone the frequent shapes are held tighter too (mouthSmile σ 0.25 →
+        0.23). ``benchmarks/bench_real.py``'s clips, their detector tracks solved with each setting
+(a sweep over the same tracks, not a repo command; the ½ λ row is what ``bench_real.py`` prints
+now), "all faces" (MediaPipe / dlib):
+
+        ============  ===========  ===========  =============  ===============
+        at rest       smile peak   brows peak   3D error (cm)  false mean
+        ============  ===========  ===========  =============  ===============
+        τ 0.1, λ      0.47 / 0.45  0.59 / 0.81  0.112 / 0.141  0.071 / 0.079
+        τ 0, λ        0.45 / 0.42  0.61 / 0.75  0.102 / 0.124  0.070 / 0.074
+        τ 0, ¾ λ      0.47 / 0.43  0.63 / 0.78  0.104 / 0.126  0.072 / 0.076
+        τ 0, ½ λ      0.49 / 0.45  0.65 / 0.83  0.106 / 0.128  0.075 / 0.079
+        τ 0, ¼ λ      0.53 / 0.48  0.70 / 0.91  0.110 / 0.133  0.082 / 0.085
+        ============  ===========  ===========  =============  ===============
+
+        ½ λ is the lightest prior whose peaks and 3D error all beat the old one, and whose false
+        activation does not grow beyond 0.004.
         """
-        out = copy.copy(self)
-        out.mean = np.zeros_like(self.mean)
-        return out
+        return GaussianPrior(np.zeros_like(self.mean), self.train_cov, self.lam * AT_REST_LAMBDA_SCALE,
+                             self.min_std, tau=0.0)
 
 
 class TemporalPrior:
