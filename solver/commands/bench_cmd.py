@@ -176,7 +176,7 @@ def make_scene(rig, path: Path, camera, frames: slice = slice(None)) -> Scene:
 #: without a detector's bias, so there is nothing for it to correct — but its truth, an iPhone's ARKit
 #: weights, never rests (alex_rom_4's first 600 frames: no frame with every weight below 0.05), so
 #: calibrating would take the performer's resting ARKit weights for the rest and count their removal
-#: as error (facecap default 0.0458 → 0.0671 cm at σ = 2 px, 600 frames; ``--with-neutral-calibration``
+#: as error (facecap default 0.0458 → 0.0633 cm at σ = 2 px, 600 frames; ``--with-neutral-calibration``
 #: prints that row). The real-detector benchmark (``benchmarks/bench_real.py``) measures the calibration.
 BENCH_SETTINGS = CaptureSettings(jaw_mode="fixed", neutral_calibration="off")
 
