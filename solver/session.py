@@ -155,9 +155,11 @@ class CaptureSession:
             return first
         from .fitting.neutral import neutral_offsets
         from .prior.terms import prior_at_rest
+        from .tracking.lids import closed_levels
 
         t0 = _time.perf_counter()
         prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
+        closed = closed_levels(first.landmarks, first.lost)   # how far this detector shuts these eyes
         tracked = ~first.lost
         if take.neutral_frames is not None:
             rest = tracked & np.isin(first.frames, list(take.neutral_frames))
@@ -168,18 +170,19 @@ class CaptureSession:
             offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
                                               first.tvecs[rest], settings.jaw_mode), "marked frames"
         elif tracked.sum() >= 3:
-            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior)
+            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed)
         else:
             return first           # too little tracked to calibrate on
         seconds = _time.perf_counter() - t0 + first.solve_seconds
-        final = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings, offsets, prior),
+        final = yield from self._solve(iter(frames), len(frames),
+                                       self._tracker(rig, settings, offsets, prior, closed),
                                        settings, take.label, chunk)
         final.solve_seconds += seconds
         final.neutral_offsets, final.neutral_source = offsets, chosen
         return final
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
-                     prior) -> tuple[np.ndarray, str]:
+                     prior, lid_closed=None) -> tuple[np.ndarray, str]:
         """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
         the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
         least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
@@ -195,7 +198,7 @@ class CaptureSession:
         trial = frames[::max(1, len(frames) // REST_TRIAL_FRAMES)]
         best, best_score = "every frame", np.inf
         for name, offsets in candidates.items():
-            tracker = self._tracker(rig, settings, offsets, prior)
+            tracker = self._tracker(rig, settings, offsets, prior, lid_closed)
             solved = [r for r in (tracker.step(pts if reject is None else None, t)
                                   for _, t, pts, reject in trial) if not r.lost]
             if not solved:
@@ -230,12 +233,13 @@ class CaptureSession:
         for frame, t, pts in take.frames:
             yield frame, t, pts, None if pts is None else screen.check(frame, pts)
 
-    def _tracker(self, rig: Rig, settings: CaptureSettings, landmark_offsets=None, prior=False):
+    def _tracker(self, rig: Rig, settings: CaptureSettings, landmark_offsets=None, prior=False, lid_closed=None):
         """A tracker on ``rig`` (``prior``: the session's when not given)."""
         from .tracking.tracker import FaceTracker
 
         return FaceTracker(rig, self.camera, prior=self.prior if prior is False else prior,
-                           settings=tracker_settings(settings), landmark_offsets=landmark_offsets)
+                           settings=tracker_settings(settings), landmark_offsets=landmark_offsets,
+                           lid_closed=lid_closed)
 
     def _fit_actor(self, frames: list, settings: CaptureSettings, progress=None, neutral_frames=None):
         """The actor rig from gathered frames, or the rig and a warning when it cannot be fitted;

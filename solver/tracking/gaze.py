@@ -496,6 +496,23 @@ def eye_visibility(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray
         return (width / width.max(axis=1, keepdims=True)) ** 2
 
 
+def shut_eyes(ear: np.ndarray) -> np.ndarray:
+    """(T, 2) True where an eye is shut, from its aspect ratios ``ear`` (T, 2) (:func:`eye_openness`):
+    below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below :data:`BLINK_EAR_RATIO` of its take's
+    median (a blink is a relative drop: eyes differ)."""
+    from ..landmarks.eyes import CLOSED_EAR
+
+    ear = np.asarray(ear, np.float64)
+    shut = np.zeros(ear.shape, bool)
+    for e in range(ear.shape[1]):
+        col = ear[:, e]
+        if not np.isfinite(col).any():
+            continue
+        limit = max(CLOSED_EAR, BLINK_EAR_RATIO * float(np.nanmedian(col)))
+        shut[:, e] = np.isfinite(col) & (col < limit)
+    return shut
+
+
 def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
                  margin_seconds: float = BLINK_MARGIN_SECONDS) -> np.ndarray | None:
     """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
@@ -509,18 +526,10 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
     (the lids take 2–3 frames at 30 fps to close and to open). Gaze is solved for whole takes
     (:func:`apply_gaze`), so both sides are known. None without landmarks.
     """
-    from ..landmarks.eyes import CLOSED_EAR
-
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = np.zeros(ear.shape, bool)
-    for e in range(2):
-        col = ear[:, e]
-        if not np.isfinite(col).any():
-            continue
-        limit = max(CLOSED_EAR, BLINK_EAR_RATIO * float(np.nanmedian(col)))
-        shut[:, e] = np.isfinite(col) & (col < limit)
+    shut = shut_eyes(ear)
     t = np.asarray(times, np.float64)
     held = shut.copy()
     for e in range(2):

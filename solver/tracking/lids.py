@@ -39,7 +39,7 @@ def blink_columns(names: list[str]) -> tuple[int, int] | None:
 
 
 def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int], points: np.ndarray,
-                rvec, tvec, K: np.ndarray) -> list[tuple[int, float]]:
+                rvec, tvec, K: np.ndarray, closed: np.ndarray | None = None) -> list[tuple[int, float]]:
     """``[(shape position, closure 0..1), …]`` for the eyes whose lids can be read this frame.
 
     Parameters
@@ -54,6 +54,9 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
         The frame's landmarks (pixels, undistorted).
     rvec, tvec, K
         The frame's pose and the camera matrix.
+    closed : ndarray, shape (2,), optional
+        Each eye's aspect ratio at the take's fullest blinks (:func:`closed_levels`; NaN: none
+        seen). Where the detector's shut eye stays more open than the rig's, that is closure 1.
     """
     rest = project(neutral, rvec, tvec, K)
     out = []
@@ -61,6 +64,8 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
         idx = EYE_POINTS[e]
         shut = project(neutral[idx] + deltas[col, idx], rvec, tvec, K)
         r, c, o = eye_aspect_ratio(rest[idx]), eye_aspect_ratio(shut), eye_aspect_ratio(points[idx])
+        if closed is not None and c < closed[e] < r:       # NaN compares False: the rig's closure
+            c = float(closed[e])
         if r - c > 1e-6 and np.isfinite(o):
             out.append((int(col), float(np.clip((r - o) / (r - c), 0.0, 1.0))))
     return out
@@ -86,3 +91,30 @@ class MeasuredTerm:
             g[i] += 2.0 * self.weight * d
             H[i, i] += 2.0 * self.weight
         return float(E), g, H
+
+
+def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(2,) each eye's aspect ratio at the take's own fullest blinks: the median over its blinks
+    (runs of shut frames, :func:`solver.tracking.gaze.shut_eyes`) of each blink's smallest ratio;
+    NaN for an eye that never shuts; None without landmarks.
+
+    Why: detectors close a shut eye only part of the way. On ``benchmarks/bench_real.py``'s clips
+    their lid points follow 34–89 % of the true lid travel (a one-off check against the warp's true
+    points), so a full blink read against the rig's shut lid peaked at 0.77 (MediaPipe) / 0.51
+    (dlib) of the truth, and ``single_face.mp4``'s shut eyes at 0.65–0.70. The take's blinks show
+    how far this detector closes this performer's eye; :func:`lid_targets` counts that as shut.
+    A take without a blink keeps the rig's closure, so a squint is never stretched into a blink.
+    """
+    from .gaze import eye_openness, shut_eyes
+
+    ear = eye_openness(landmarks, lost)
+    if ear is None:
+        return None
+    shut = shut_eyes(ear)
+    out = np.full(2, np.nan)
+    for e in range(2):
+        edges = np.diff(np.r_[0, shut[:, e].astype(np.int8), 0])
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        if len(starts):
+            out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in zip(starts, ends)]))
+    return out

@@ -169,6 +169,9 @@ class FaceTracker:
         the jaw-line silhouette vertices included: neutral calibration
         (:mod:`solver.fitting.neutral`). Zero by default. Given, the lids' blink measurement
         (``settings.lid_weight``, :mod:`solver.tracking.lids`) joins the fit.
+    lid_closed : ndarray, shape (2,), optional
+        Each eye's aspect ratio at the take's fullest blinks (:func:`solver.tracking.lids.closed_levels`),
+        read as a shut eye by the lids' term; None or NaN: the rig's own shut lid.
 
     Notes
     -----
@@ -178,12 +181,13 @@ class FaceTracker:
     """
 
     def __init__(self, rig: Rig, camera: Camera, prior=None, settings: TrackerSettings | None = None,
-                 landmark_offsets: np.ndarray | None = None) -> None:
+                 landmark_offsets: np.ndarray | None = None, lid_closed: np.ndarray | None = None) -> None:
         if rig.landmark_vertices is None:
             raise FacecapError("the rig has no landmark vertices: pass --landmark-vertices FILE")
         self.rig, self.camera, self.prior = rig, camera, prior
         self.landmark_offsets = (np.zeros((68, 3)) if landmark_offsets is None
                                  else np.asarray(landmark_offsets, np.float64).reshape(68, 3))
+        self.lid_closed = None if lid_closed is None else np.asarray(lid_closed, np.float64).reshape(2)
         # the lids' blink term reads closure against the performer's rest: only once it is calibrated
         self._blink_columns = (blink_columns(rig.names) if landmark_offsets is not None
                                and settings is not None and getattr(settings, "lid_weight", 0.0) > 0 else None)
@@ -355,7 +359,8 @@ class FaceTracker:
         if self._blink_columns is None or pts is None or rvec is None:
             return prior
         neutral, deltas, _ = self._basis()
-        targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K)
+        targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K,
+                              self.lid_closed)
         return MeasuredTerm(targets, self.settings.lid_weight, prior) if targets else prior
 
     def _prior_term(self):

@@ -13,7 +13,7 @@ from solver.rig import Rig
 from solver.session import CaptureSession
 from solver.settings import CaptureSettings
 from solver.take import TakeSource
-from solver.tracking.lids import MeasuredTerm, blink_columns, lid_targets
+from solver.tracking.lids import MeasuredTerm, blink_columns, closed_levels, lid_targets
 from solver.tracking.pose import project
 from tests.solver.synthetic_eyes import FRONTAL, face_landmarks
 
@@ -84,3 +84,30 @@ def test_the_lids_measurement_wins_the_blink_back_from_a_look_alike():
     assert short[1] < 0.5 * short[0]                                # the peak comes back
     assert with_term.weights[20:26, 2:4].max() < 0.1                # not explained by the brows
     assert np.abs(with_term.weights[:10, :2]).max() < 0.05           # the rest stays open
+
+
+def test_the_takes_own_blinks_set_how_shut_a_shut_eye_looks():
+    """A detector that closes the lids only 70 % of the way: the take's blinks give that level, the
+    lids' term then reads it as a full blink, and a take without blinks keeps the rig's closure."""
+    rig = lid_rig()
+    N, D = rig.neutral.astype(float), rig.deltas.astype(float)
+    T = 90
+    closure = np.zeros(T)
+    closure[20:24], closure[60:63] = [0.4, 0.7, 0.7, 0.4], [0.5, 0.7, 0.5]   # two blinks, 70 % shut
+    pts = np.array([project(N + c * (D[0] + D[1]), RVEC, T_FRONT, CAMERA.K) for c in closure])
+    lost = np.zeros(T, bool)
+    levels = closed_levels(pts, lost)
+    from solver.landmarks.eyes import EYE_POINTS, eye_aspect_ratio
+    want = [eye_aspect_ratio(pts[21][list(idx)]) for idx in EYE_POINTS]
+    np.testing.assert_allclose(levels, want, atol=1e-9)                # each blink's fullest frame
+    half = dict(lid_targets(N, D, (0, 1), pts[21], RVEC, T_FRONT, CAMERA.K))
+    full = dict(lid_targets(N, D, (0, 1), pts[21], RVEC, T_FRONT, CAMERA.K, levels))
+    assert half[0] == pytest.approx(0.7, abs=0.03) and full[0] == pytest.approx(1.0, abs=1e-6)
+    partway = dict(lid_targets(N, D, (0, 1), pts[20], RVEC, T_FRONT, CAMERA.K, levels))
+    assert partway[0] == pytest.approx(0.4 / 0.7, abs=0.05)
+    # no blink in the take: NaN, the rig's own shut lid stays the reference
+    open_only = np.array([project(N + 0.2 * (D[0] + D[1]), RVEC, T_FRONT, CAMERA.K)] * 30)
+    assert np.isnan(closed_levels(open_only, np.zeros(30, bool))).all()
+    same = dict(lid_targets(N, D, (0, 1), pts[21], RVEC, T_FRONT, CAMERA.K, np.full(2, np.nan)))
+    assert same == half
+    assert closed_levels(None, lost) is None
