@@ -462,7 +462,8 @@ def eye_openness(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray |
 
     if landmarks is None or len(landmarks) == 0:
         return None
-    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    pts = np.array(landmarks, np.float64).reshape(-1, 68, 2)
+    pts[np.asarray(lost, bool)] = np.nan      # a rejected frame's points may be absurd (±1e300 px)
     ear = np.full((len(pts), 2), np.nan)
     for e, idx in enumerate(EYE_POINTS):
         p = pts[:, idx]
@@ -489,9 +490,9 @@ def eye_visibility(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray
 
     if landmarks is None or len(landmarks) == 0:
         return None
-    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    pts = np.array(landmarks, np.float64).reshape(-1, 68, 2)
+    pts[np.asarray(lost, bool)] = np.nan      # a rejected frame's points may be absurd
     width = np.stack([np.linalg.norm(pts[:, idx[0]] - pts[:, idx[3]], axis=1) for idx in EYE_POINTS], axis=1)
-    width[np.asarray(lost, bool)] = np.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         return (width / width.max(axis=1, keepdims=True)) ** 2
 
