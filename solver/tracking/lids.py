@@ -13,7 +13,8 @@ closure alone: a brow that comes down does not change it.
 What (:func:`lid_targets`, :class:`MeasuredTerm`): per eye, at the frame's pose, the aspect ratio of
 the rig's calibrated rest projected (``r``), of the rest with that eye's eyeBlink shape at 1 (``c``)
 and of the detected lids (``o``) give the closure the lids show, ``(r − o)/(r − c)`` clipped to 0..1;
-the fit adds ``κ·(α_blink − closure)²`` for both eyes. The landmark data and the prior still
+the fit adds ``κ·(α_blink − closure)²`` for both eyes (and, where the rig has eyeWide, the same
+opening read as eyeWide: ``κ·(α_wide − widening)²``, 0 for a closing lid). The landmark data and the prior still
 decide the other shapes, and κ how far the lids' reading counts against them.
 """
 
@@ -27,19 +28,31 @@ from .pose import project
 
 #: The rig's shapes that close each eye (row 0 the performer's right eye, iBUG 36–41).
 BLINK_SHAPES = ("eyeBlinkRight", "eyeBlinkLeft")
+#: The rig's shapes that open each eye wider than at rest.
+WIDE_SHAPES = ("eyeWideRight", "eyeWideLeft")
 
 
-def blink_columns(names: list[str]) -> tuple[int, int] | None:
-    """The rig's eyeBlink shape positions (right eye, left eye) in any naming, or None."""
+def _columns(names: list[str], shapes: tuple[str, str]) -> tuple[int, int] | None:
     keys = [shape_key(n) for n in names]
-    want = [shape_key(n) for n in BLINK_SHAPES]
+    want = [shape_key(n) for n in shapes]
     if not all(w in keys for w in want):
         return None
     return keys.index(want[0]), keys.index(want[1])
 
 
+def blink_columns(names: list[str]) -> tuple[int, int] | None:
+    """The rig's eyeBlink shape positions (right eye, left eye) in any naming, or None."""
+    return _columns(names, BLINK_SHAPES)
+
+
+def wide_columns(names: list[str]) -> tuple[int, int] | None:
+    """The rig's eyeWide shape positions (right eye, left eye) in any naming, or None."""
+    return _columns(names, WIDE_SHAPES)
+
+
 def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int], points: np.ndarray,
-                rvec, tvec, K: np.ndarray, closed: np.ndarray | None = None) -> list[tuple[int, float]]:
+                rvec, tvec, K: np.ndarray, closed: np.ndarray | None = None,
+                wide: tuple[int, int] | None = None) -> list[tuple[int, float]]:
     """``[(shape position, closure 0..1), …]`` for the eyes whose lids can be read this frame.
 
     Parameters
@@ -57,6 +70,12 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
     closed : ndarray, shape (2,), optional
         Each eye's aspect ratio at the take's fullest blinks (:func:`closed_levels`; NaN: none
         seen). Where the detector's shut eye stays more open than the rig's, that is closure 1.
+    wide : (int, int), optional
+        :func:`wide_columns` of the rig: the same opening then also reads eyeWide, ``(o − r)/(w − r)``
+        clipped to 0..1 with ``w`` the rest's ratio with that eye's eyeWide at 1 — so a closing lid
+        holds eyeWide at 0. Without it a blink read against the take's closed level came with
+        eyeWide 0.27 / 0.32 on the real videos' shut eyes (the fit's answer to lid points that show
+        less closure than the term asks for); with it 0.01 (``benchmarks/real_curves.py``).
     """
     rest = project(neutral, rvec, tvec, K)
     out = []
@@ -68,6 +87,10 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
             c = float(closed[e])
         if r - c > 1e-6 and np.isfinite(o):
             out.append((int(col), float(np.clip((r - o) / (r - c), 0.0, 1.0))))
+            if wide is not None:
+                w = eye_aspect_ratio(project(neutral[idx] + deltas[wide[e], idx], rvec, tvec, K))
+                if w - r > 1e-6:
+                    out.append((int(wide[e]), float(np.clip((o - r) / (w - r), 0.0, 1.0))))
     return out
 
 

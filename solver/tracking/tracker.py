@@ -22,7 +22,7 @@ from ..geometry.camera import Camera
 from ..errors import FacecapError
 from ..fitting.fit import LandmarkBasis, fit_pose_and_weights, fit_weights
 from .kalman import LandmarkKalman, PoseKalman
-from .lids import MeasuredTerm, blink_columns, lid_targets
+from .lids import MeasuredTerm, blink_columns, lid_targets, wide_columns
 from ..geometry.rotations import quat_to_rvec, rvec_to_quat
 from .pose import solve_pnp
 from ..rig import Rig
@@ -191,6 +191,7 @@ class FaceTracker:
         # the lids' blink term reads closure against the performer's rest: only once it is calibrated
         self._blink_columns = (blink_columns(rig.names) if landmark_offsets is not None
                                and settings is not None and getattr(settings, "lid_weight", 0.0) > 0 else None)
+        self._wide_columns = wide_columns(rig.names) if self._blink_columns is not None else None
         self.settings = s = settings if settings is not None else TrackerSettings()
         dt = 1.0 / s.fps
         self.landmark_filter = LandmarkKalman(68, s.landmark_process_noise, s.landmark_measurement_noise, dt)
@@ -360,7 +361,7 @@ class FaceTracker:
             return prior
         neutral, deltas, _ = self._basis()
         targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K,
-                              self.lid_closed)
+                              self.lid_closed, self._wide_columns)
         return MeasuredTerm(targets, self.settings.lid_weight, prior) if targets else prior
 
     def _prior_term(self):

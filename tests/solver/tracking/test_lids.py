@@ -13,7 +13,7 @@ from solver.rig import Rig
 from solver.session import CaptureSession
 from solver.settings import CaptureSettings
 from solver.take import TakeSource
-from solver.tracking.lids import MeasuredTerm, blink_columns, closed_levels, lid_targets
+from solver.tracking.lids import MeasuredTerm, blink_columns, closed_levels, lid_targets, wide_columns
 from solver.tracking.pose import project
 from tests.solver.synthetic_eyes import FRONTAL, face_landmarks
 
@@ -111,3 +111,23 @@ def test_the_takes_own_blinks_set_how_shut_a_shut_eye_looks():
     same = dict(lid_targets(N, D, (0, 1), pts[21], RVEC, T_FRONT, CAMERA.K, np.full(2, np.nan)))
     assert same == half
     assert closed_levels(None, lost) is None
+
+
+def test_the_same_opening_reads_eye_wide_and_a_closing_lid_holds_it_at_zero():
+    rig = lid_rig()
+    L = rig.neutral.astype(float)
+    N = L.copy()
+    D = np.concatenate([rig.deltas.astype(float), np.zeros((2, 68, 3))])
+    for e, upper in enumerate([(37, 38), (43, 44)]):
+        D[5 + e, list(upper), 1] = 0.3 * abs(L[40, 1] - L[38, 1])         # eyeWide lifts the upper lid
+    names = NAMES + ["eyeWideRight", "eyeWideLeft"]
+    wide = wide_columns(names)
+    assert wide == (5, 6) and wide_columns(["eyeWide_R", "eyeWide_L"]) == (0, 1)
+    assert wide_columns(NAMES) is None
+    lifted = project(N + 0.5 * (D[5] + D[6]), RVEC, T_FRONT, CAMERA.K)
+    got = dict(lid_targets(N, D, (0, 1), lifted, RVEC, T_FRONT, CAMERA.K, wide=wide))
+    assert got[5] == pytest.approx(0.5, abs=0.03) and got[6] == pytest.approx(0.5, abs=0.03)
+    assert got[0] == 0.0 and got[1] == 0.0
+    closing = project(N + 0.6 * (D[0] + D[1]), RVEC, T_FRONT, CAMERA.K)
+    got = dict(lid_targets(N, D, (0, 1), closing, RVEC, T_FRONT, CAMERA.K, wide=wide))
+    assert got[5] == 0.0 and got[6] == 0.0 and got[0] == pytest.approx(0.6, abs=0.03)
