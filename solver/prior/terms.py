@@ -22,7 +22,6 @@ Gauss–Newton step then majorises the energy and never overshoots because of th
 from __future__ import annotations
 
 import copy
-
 import math
 import os
 

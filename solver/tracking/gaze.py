@@ -77,11 +77,12 @@ DISAGREEMENT_DEG = 20.0
 #: Farthest a raw gaze may point from the head's forward axis, degrees. No eye turns this far (the
 #: human oculomotor range is ~50–55°, Guitton & Volle 1987), so a raw gaze beyond it is a wrong
 #: iris: dlib's pupil found on a corner or a lash line, whose ray misses the eyeball and whose
-#: silhouette point then faces ~90° from the lens — on a turned head, into the head (yaw −95° …
-#: +164° on several frames of each segment of the near eye in ``benchmarks/bench_gaze_clips.py``'s
-#: breakingbad clip with dlib). It is dropped and the filter holds. Not the physiological 55°: the
-#: eyeball model reads large angles larger than they are, and that clip's 20° look on a head turned
-#: 41° (61°) is then cut too (at 60°, dlib's signs were right in 10 of the 12 segments, not 12).
+#: silhouette point then faces ~90° from the lens — on a turned head, into the head (a one-off
+#: probe of the near eye in ``benchmarks/bench_gaze_clips.py``'s breakingbad clip with dlib: yaw
+#: −95° … +164° on several frames of each segment). It is dropped and the filter holds. Not the
+#: physiological 55°: the eyeball model reads large angles larger than they are, and that clip's 20°
+#: look on a head turned 41° (61°) is then cut too (the bench run with this set to 60°: dlib's signs
+#: right in 10 of the 12 segments, not 12).
 MAX_EYE_ROTATION_DEG = 90.0
 #: Eye centres with a confidence below this are ignored.
 MIN_CONFIDENCE = 0.2
@@ -322,7 +323,7 @@ class GazeFilter:
             return self._eyes(self.conj.hold(time), self._vergence(time))
         self.lost = 0
         if all(seen) and self.conj.initialized:
-            seen = self._plausible(ry, rp, ly, lp, time)
+            seen = self._plausible(ry, rp, ly, lp)
         w0, w1 = (min(max(float(c), 1e-3), 1.0) for c in confidence)
         if all(seen):
             conj = ((w0 * ry + w1 * ly) / (w0 + w1), (w0 * rp + w1 * lp) / (w0 + w1))
@@ -335,7 +336,7 @@ class GazeFilter:
             trust = 0.5 * (w0 if seen[0] else w1)
         return self._eyes(self.conj.update(conj, time, trust), v)
 
-    def _plausible(self, ry: float, rp: float, ly: float, lp: float, time) -> tuple[bool, bool]:
+    def _plausible(self, ry: float, rp: float, ly: float, lp: float) -> tuple[bool, bool]:
         """Which eyes to use when both are seen: both, unless they disagree by more than
         :data:`DISAGREEMENT_DEG` beyond the vergence limits — then only the eye whose conjugate gaze
         lies nearer the filter's last estimate, when it is at most half as far as the other's (a
@@ -455,15 +456,24 @@ def gaze_from_livelink(eye_ypr: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([-e[:, 3], e[:, 4]], axis=1), np.stack([-e[:, 0], e[:, 1]], axis=1)], axis=1)
 
 
+def _tracked_points(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(T, 68, 2) a copy of ``landmarks`` with lost frames NaN (a rejected frame's points may be
+    absurd, ±1e300 px, and would overflow any measurement); None without landmarks."""
+    if landmarks is None or len(landmarks) == 0:
+        return None
+    pts = np.array(landmarks, np.float64).reshape(-1, 68, 2)
+    pts[np.asarray(lost, bool)] = np.nan
+    return pts
+
+
 def eye_openness(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
     """(T, 2) eye aspect ratio of each eye (rows as in :mod:`solver.landmarks.eyes`), NaN on lost
     frames or incomplete landmarks; None when the take has no landmarks."""
     from ..landmarks.eyes import EYE_POINTS
 
-    if landmarks is None or len(landmarks) == 0:
+    pts = _tracked_points(landmarks, lost)
+    if pts is None:
         return None
-    pts = np.array(landmarks, np.float64).reshape(-1, 68, 2)
-    pts[np.asarray(lost, bool)] = np.nan      # a rejected frame's points may be absurd (±1e300 px)
     ear = np.full((len(pts), 2), np.nan)
     for e, idx in enumerate(EYE_POINTS):
         p = pts[:, idx]
@@ -483,15 +493,15 @@ def eye_visibility(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray
     Why: on a turned head the far eye's opening is foreshortened and cut by the nose, and both the
     detector's iris and its lid points there degrade. Weighting each eye's angle as an inverse
     variance whose error grows like 1 / width keeps the near eye in charge: on
-    ``benchmarks/bench_gaze_clips.py``'s breakingbad clip (head turned 41°, the far eye 0.44 of the
-    near eye's width with MediaPipe) the far eye alone reads a right-look as +10° yaw (left), the
-    near eye −22°. Equal-sized eyes keep equal weights."""
+    ``benchmarks/bench_gaze_clips.py``'s breakingbad clip (head turned 41°) a one-off per-eye probe
+    found the far eye 0.44 of the near eye's width with MediaPipe, and reading a right-look as +10°
+    of yaw (left) where the near eye read −22°; with this weight the clip's signs are right in every
+    segment. Equal-sized eyes keep equal weights."""
     from ..landmarks.eyes import EYE_POINTS
 
-    if landmarks is None or len(landmarks) == 0:
+    pts = _tracked_points(landmarks, lost)
+    if pts is None:
         return None
-    pts = np.array(landmarks, np.float64).reshape(-1, 68, 2)
-    pts[np.asarray(lost, bool)] = np.nan      # a rejected frame's points may be absurd
     width = np.stack([np.linalg.norm(pts[:, idx[0]] - pts[:, idx[3]], axis=1) for idx in EYE_POINTS], axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         return (width / width.max(axis=1, keepdims=True)) ** 2

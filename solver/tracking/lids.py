@@ -77,18 +77,25 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
         eyeWide 0.27 / 0.32 on the real videos' shut eyes (the fit's answer to lid points that show
         less closure than the term asks for); with it 0.01 (``benchmarks/real_curves.py``).
     """
-    rest = project(neutral, rvec, tvec, K)
+    # per eye, its six lid points at rest, shut and (with ``wide``) wide, projected in one call
+    eyes = []
+    for e, col in enumerate(columns):
+        idx = list(EYE_POINTS[e])
+        eyes += [neutral[idx], neutral[idx] + deltas[col, idx]]
+        if wide is not None:
+            eyes.append(neutral[idx] + deltas[wide[e], idx])
+    lids = project(np.concatenate(eyes), rvec, tvec, K).reshape(len(eyes), 6, 2)
+    per_eye = len(eyes) // 2
     out = []
     for e, col in enumerate(columns):
-        idx = EYE_POINTS[e]
-        shut = project(neutral[idx] + deltas[col, idx], rvec, tvec, K)
-        r, c, o = eye_aspect_ratio(rest[idx]), eye_aspect_ratio(shut), eye_aspect_ratio(points[idx])
+        rest, shut = lids[e * per_eye], lids[e * per_eye + 1]
+        r, c, o = eye_aspect_ratio(rest), eye_aspect_ratio(shut), eye_aspect_ratio(points[list(EYE_POINTS[e])])
         if closed is not None and c < closed[e] < r:       # NaN compares False: the rig's closure
             c = float(closed[e])
         if r - c > 1e-6 and np.isfinite(o):
             out.append((int(col), float(np.clip((r - o) / (r - c), 0.0, 1.0))))
             if wide is not None:
-                w = eye_aspect_ratio(project(neutral[idx] + deltas[wide[e], idx], rvec, tvec, K))
+                w = eye_aspect_ratio(lids[e * per_eye + 2])
                 if w - r > 1e-6:
                     out.append((int(wide[e]), float(np.clip((o - r) / (w - r), 0.0, 1.0))))
     return out

@@ -16,7 +16,7 @@ from solver.rig import Rig
 from solver.session import CaptureSession
 from solver.settings import CaptureSettings
 from solver.take import TakeSource
-from solver.tracking.gaze import (EYELOOK_SHAPES, MAX_EYE_ROTATION_DEG, ConstantVelocityKalman, EyeModel,
+from solver.tracking.gaze import (EYELOOK_SHAPES, ConstantVelocityKalman, EyeModel,
                                   GazeFilter, calibration_offset, eye_visibility, eyelook_columns,
                                   eyelook_weights, gaze_from_livelink, livelink_eye_ypr, solve_gaze)
 from tests.solver.synthetic_eyes import K, SIZE, face_landmarks, render
@@ -157,7 +157,6 @@ def test_a_gaze_facing_into_the_head_is_dropped():
     eyes = np.c_[centres + [[-3 * r_px, 0.0]] * 2, np.ones(2)]
     got = solve_gaze(model, eyes, None, head, tvec, K)
     assert np.isnan(got[:, :2]).all(), np.degrees(got)
-    assert MAX_EYE_ROTATION_DEG < 180
 
 
 def test_eyelook_weights_signs_and_scale():
