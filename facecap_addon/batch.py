@@ -382,7 +382,7 @@ def _landmarks_for(args, i: int, video: str, settings, tracks: dict):
         return track
     # only the frames to solve are detected (--start/--end)
     steps = detect_steps(video, settings.detector, args.aam, 1, settings.frame_start, settings.frame_end,
-                         eyes=settings.gaze)
+                         eyes=settings.gaze, scores=settings.network_weight > 0)
     track = run_steps(steps,
                       _progress_logger(f"{Path(video).name}: detecting"))
     log(f"{Path(video).name}: {len(track)} frames, face found on {len(track) - int(track.lost.sum())}")
@@ -484,6 +484,7 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
             name = take_name if len(rigs) == 1 else f"{take_name}_{obj.name}"
             take = TakeSource.from_arrays(track.points, track.times, track.frames, size, float(reader.fps), name)
             take.eyes = track.eyes_by_frame()      # iris centres (detected, or the file's columns)
+            take.scores = track.scores             # the detector's blendshape scores (likewise)
             take.neutral_frames = _neutral_frames(args, i)
             t0 = time.perf_counter()
             take_settings = settings

@@ -213,6 +213,40 @@ def read_iris_tracks(clip, n_frames: int | None = None) -> np.ndarray | None:
 #: Custom property of a clip holding the true time (s) of each tracked frame, as the landmark
 #: source gave it (a variable-rate video, an image folder, a landmark file's time stamps).
 TIMES_PROPERTY = "facecap_times"
+#: The detector's own blendshape scores kept with the clip (:func:`store_network_scores`).
+SCORE_NAMES_PROPERTY, SCORE_FRAMES_PROPERTY, SCORES_PROPERTY = ("facecap_score_names", "facecap_score_frames",
+                                                                "facecap_scores")
+
+
+def store_network_scores(clip, scores) -> None:
+    """Keep the detector's own blendshape scores (:class:`solver.landmarks.scores.TakeScores`)
+    with the clip, for the solve (None or empty: forget any stored)."""
+    for key in (SCORE_NAMES_PROPERTY, SCORE_FRAMES_PROPERTY, SCORES_PROPERTY):
+        if key in clip:
+            del clip[key]
+    if scores is None or not len(scores):
+        return
+    frames = sorted(scores.by_frame)
+    clip[SCORE_NAMES_PROPERTY] = ",".join(scores.names)
+    clip[SCORE_FRAMES_PROPERTY] = [int(f) for f in frames]
+    clip[SCORES_PROPERTY] = np.concatenate([scores.by_frame[f] for f in frames]).astype(float).tolist()
+
+
+def network_scores(clip):
+    """The scores :func:`store_network_scores` kept with the clip, or None."""
+    from solver.landmarks.scores import TakeScores
+
+    names, frames, values = (clip.get(k) for k in (SCORE_NAMES_PROPERTY, SCORE_FRAMES_PROPERTY, SCORES_PROPERTY))
+    if not names or frames is None or values is None:
+        return None
+    names = str(names).split(",")
+    values = np.array(list(values), np.float64)
+    if values.size != len(frames) * len(names):
+        return None              # edited by hand: not trusted
+    scores = TakeScores()
+    for f, row in zip(list(frames), values.reshape(len(frames), len(names))):
+        scores.add(int(f), names, row)
+    return scores
 
 
 def store_track_times(clip, times) -> None:

@@ -125,6 +125,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("max_lost_frames", minimum=0, maximum=10**9),
     Option("recover_threshold_px", minimum=0.0, unit="px"),
     Option("lid_weight", label="Lid Blink Weight", minimum=0.0, soft_maximum=5000.0, unit="px²"),
+    Option("network_weight", label="Network Score Weight", minimum=0.0, soft_maximum=2000.0, unit="px²"),
 )
 
 #: Settings fields no interface sets, and why.

@@ -148,7 +148,9 @@ class CaptureSession:
         """Solve gathered ``frames`` with ``rig``; with ``neutral``, calibrate to the performer's rest
         first (:mod:`solver.fitting.neutral`): a first solve gives each frame's pose, the rest is
         the marked neutral frames or the best of :func:`~solver.fitting.neutral.rest_candidates`
-        (:meth:`_choose_rest`), and the take is solved again with the tracker's landmark offsets."""
+        (:meth:`_choose_rest`), and the take is solved again with the tracker's landmark offsets,
+        the lids' term and the detector's own scores of the shapes 68 points barely see
+        (:mod:`solver.tracking.network`; measured from the take's level, so only here)."""
         first = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings), settings,
                                        take.label, chunk, "neutral calibration: frame" if neutral else "frame")
         if not neutral:
@@ -156,11 +158,13 @@ class CaptureSession:
         from .fitting.neutral import neutral_offsets
         from .prior.terms import prior_at_rest
         from .tracking.lids import closed_levels
+        from .tracking.network import network_targets
 
         t0 = _time.perf_counter()
         prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
         closed = closed_levels(first.landmarks, first.lost)   # how far this detector shuts these eyes
         tracked = ~first.lost
+        measured = network_targets(take.scores, rig.names) if settings.network_weight > 0 else None
         if take.neutral_frames is not None:
             rest = tracked & np.isin(first.frames, list(take.neutral_frames))
             if not rest.any():
@@ -170,23 +174,24 @@ class CaptureSession:
             offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
                                               first.tvecs[rest], settings.jaw_mode), "marked frames"
         elif tracked.sum() >= 3:
-            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed)
+            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed, measured)
         else:
             return first           # too little tracked to calibrate on
         seconds = _time.perf_counter() - t0 + first.solve_seconds
         final = yield from self._solve(iter(frames), len(frames),
                                        self._tracker(rig, settings, offsets, prior, closed),
-                                       settings, take.label, chunk)
+                                       settings, take.label, chunk, measured=measured)
         final.solve_seconds += seconds
         final.neutral_offsets, final.neutral_source = offsets, chosen
         return final
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
-                     prior, lid_closed=None) -> tuple[np.ndarray, str]:
+                     prior, lid_closed=None, measured: dict | None = None) -> tuple[np.ndarray, str]:
         """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
         the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
         least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
-        a prior, the residual alone). Returns the offsets and the candidate's name."""
+        a prior, the residual alone), each trial with the terms the final solve has (the lids', and
+        ``measured``: the detector's scores). Returns the offsets and the candidate's name."""
         from .fitting.neutral import lifted_residuals, rest_candidates
 
         rows = np.flatnonzero(~first.lost)
@@ -199,8 +204,9 @@ class CaptureSession:
         best, best_score = "every frame", np.inf
         for name, offsets in candidates.items():
             tracker = self._tracker(rig, settings, offsets, prior, lid_closed)
-            solved = [r for r in (tracker.step(pts if reject is None else None, t)
-                                  for _, t, pts, reject in trial) if not r.lost]
+            solved = [r for r in (tracker.step(pts if reject is None else None, t,
+                                               None if measured is None else measured.get(frame))
+                                  for frame, t, pts, reject in trial) if not r.lost]
             if not solved:
                 continue
             energy = np.nan_to_num(np.mean([r.prior_energy for r in solved]) / 68) if prior is not None else 0.0
@@ -262,8 +268,10 @@ class CaptureSession:
         return actor, report, None
 
     def _solve(self, frames: Iterator, total: int, tracker, settings: CaptureSettings, label: str,
-               chunk: int, what: str = "frame") -> Generator[Progress, None, TakeResult]:
-        """The tracker over screened frames, collected into a :class:`TakeResult`."""
+               chunk: int, what: str = "frame", measured: dict | None = None
+               ) -> Generator[Progress, None, TakeResult]:
+        """The tracker over screened frames, collected into a :class:`TakeResult`; ``measured``:
+        frame → the shapes measured on it (:meth:`FaceTracker.step`)."""
         inputs, results, seconds = [], [], 0.0
         from .actor.calibration import OnlineActorCalibration
 
@@ -271,7 +279,8 @@ class CaptureSession:
         resolved = False
         for i, (frame, t, pts, reject) in enumerate(frames):
             t0 = _time.perf_counter()
-            results.append(tracker.step(pts if reject is None else None, t))
+            extra = {} if measured is None else {"measured": measured.get(frame)}
+            results.append(tracker.step(pts if reject is None else None, t, **extra))
             if online and tracker.calibrated_ and not resolved:
                 # the frames solved before the actor was known, again with it
                 results[:tracker.n_buffered_] = tracker.resolve_buffer()

@@ -125,6 +125,15 @@ class TrackerSettings:
         0 → 0.22 / 0.18, 100 → 0.52, 400 → 0.70 / 0.46, 1000 → 0.77 / 0.51 of the truth, every
         other score unchanged; ``single_face.mp4``'s shut eyes 0.36 → 0.70, its smiling open eyes
         0.18. 0 turns it off.
+    network_weight : float, default 200.0
+        Weight (px² per unit of weight²) of MediaPipe's own blendshape scores in the fit once the
+        rest is calibrated, for the shapes 68 points barely see: puffed cheeks, rolled, pressed or
+        shrugged lips, a jaw pushed forward. See :mod:`solver.tracking.network`. 0 turns it off,
+        and the scores are then not computed.
+        A one-off sweep on ``benchmarks/bench_real.py``'s MediaPipe tracks (with mouthPucker in the
+        set then): 3D error 0.105 cm without, 0.098 / 0.097 / 0.095 / 0.094 at 100 / 200 / 500 /
+        1000; but at 1000 the real videos' never-puckered segments follow the network's misreading
+        (mouthPucker 0.23 / 0.25 against the hand labels' 0.2), at 200 they read 0.13 / 0.15.
     """
 
     fps: float = 30.0
@@ -160,6 +169,7 @@ class TrackerSettings:
     recover_threshold_px: float = 12.0
     temporal_term: bool = True
     lid_weight: float = 1000.0
+    network_weight: float = 200.0
 
     def __post_init__(self) -> None:
         if self.jaw_mode not in JAW_MODES:

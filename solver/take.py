@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import TYPE_CHECKING, Iterable, Iterator
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from .geometry.camera import Camera, load_camera
 from .progress import Progress
 from .rig import Rig
 from .settings import CaptureSettings
+
+if TYPE_CHECKING:
+    from .landmarks.scores import TakeScores
 
 LandmarkFrame = tuple[int, float, "np.ndarray | None"]
 #: Frame rates a take's time stamps are snapped to when they match within 0.1 % (NTSC included).
@@ -66,6 +69,9 @@ class TakeSource:
     neutral_frames : list of int, optional
         Frames the user marks as the performer's resting face (neutral calibration,
         :mod:`solver.fitting.neutral`, and actor calibration hold them at weight 0; None: found).
+    scores : TakeScores, optional
+        The detector's own blendshape scores per frame (:mod:`solver.landmarks.scores`), filled
+        as ``frames`` is iterated, like ``eyes``; None when the take has none.
     """
 
     frames: Iterable[LandmarkFrame]
@@ -79,6 +85,7 @@ class TakeSource:
     eyes: dict[int, np.ndarray] | None = None
     lens_frames: list[int] | None = None
     neutral_frames: list[int] | None = None
+    scores: "TakeScores | None" = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -92,7 +99,7 @@ class TakeSource:
             raise InputFileError(f"{label}: no frame has landmarks (all rows empty)")
         span = (int(track.frames.min()), int(track.frames.max())) if len(track) else None
         return cls(list(track), len(track), track.image_size, fps or estimate_fps(track.times), label, span,
-                   track.eyes_by_frame())
+                   track.eyes_by_frame(), scores=track.scores)
 
     @classmethod
     def from_arrays(cls, points: np.ndarray, times: np.ndarray, frames: np.ndarray | None = None,
@@ -114,18 +121,22 @@ class TakeSource:
         return cls(gen(), len(points), image_size, fps or estimate_fps(times), label, span)
 
     @classmethod
-    def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True) -> "TakeSource":
+    def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True,
+                   scores: bool = True) -> "TakeSource":
         """A take whose landmarks are detected frame by frame from a video or image folder; with
-        ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib)."""
+        ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib);
+        with ``scores`` the detector's own blendshape scores when it gives them (MediaPipe)."""
         from .landmarks.detectors import _load_aam, iter_video_landmarks  # imported only when a video is solved
+        from .landmarks.scores import TakeScores
 
         reader = open_video_checked(path)
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
         count = int(reader.frame_count)
         found: dict[int, np.ndarray] | None = {} if eyes else None
-        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks, found), count,
+        network = TakeScores() if scores and str(detector).lower() == "mediapipe" else None
+        return cls(_VideoFrames(path, detector, aam, iter_video_landmarks, found, network), count,
                    (int(reader.width), int(reader.height)), float(reader.fps), str(path),
-                   (0, count - 1) if count > 0 else None, found)
+                   (0, count - 1) if count > 0 else None, found, scores=network)
 
     def restricted(self, start: int | None = None, end: int | None = None) -> "TakeSource":
         """The take's frames ``start``–``end`` (video frame numbers, inclusive; None: open end).
@@ -165,23 +176,23 @@ class TakeSource:
         total = (hi - lo + 1) if hi is not None else 0
         return TakeSource(gen(), total, self.image_size, self.fps, self.label,
                           (lo, hi) if hi is not None else None, self.eyes, self.lens_frames,
-                          self.neutral_frames)
+                          self.neutral_frames, self.scores)
 
 
 class _VideoFrames:
     """A video's landmark frames, detected when iterated; frames before ``start`` are decoded
     but not detected, nothing after ``end`` is decoded (:meth:`TakeSource.restricted` sets them)."""
 
-    def __init__(self, path, detector, aam, iterate, eyes_out: dict | None = None) -> None:
+    def __init__(self, path, detector, aam, iterate, eyes_out: dict | None = None, scores_out=None) -> None:
         self.path, self.detector, self.aam, self._iterate = path, detector, aam, iterate
-        self.eyes_out = eyes_out
+        self.eyes_out, self.scores_out = eyes_out, scores_out
         self.start: int | None = None
         self.end: int | None = None
 
     def __iter__(self) -> Iterator[LandmarkFrame]:
         limit = None if self.end is None else self.end + 1
         return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit,
-                             eyes_out=self.eyes_out)
+                             eyes_out=self.eyes_out, scores_out=self.scores_out)
 
 
 def describe_range(start: int | None, end: int | None) -> str:
@@ -200,12 +211,13 @@ def open_video_checked(path):
 
 
 def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
-                 start: int | None = None, end: int | None = None, eyes: bool = True):
-    """Detect landmarks (and, with ``eyes``, iris centres) on every frame (or frames
-    ``start``–``end``, inclusive), as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
+                 start: int | None = None, end: int | None = None, eyes: bool = True, scores: bool = True):
+    """Detect landmarks (and, with ``eyes``, iris centres; with ``scores``, the detector's own
+    blendshape scores when it gives them) on every frame (or frames ``start``–``end``, inclusive),
+    as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""
     from .landmarks.io import LandmarkTrack, eyes_rows
 
-    take = TakeSource.from_video(video_path, detector, aam, eyes=eyes).restricted(start, end)
+    take = TakeSource.from_video(video_path, detector, aam, eyes=eyes, scores=scores).restricted(start, end)
     frames, times, pts = [], [], []
     for i, (f, t, p) in enumerate(take.frames):
         frames.append(int(f))
@@ -221,7 +233,7 @@ def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
     w, h = take.image_size
     eye_rows = None if take.eyes is None else eyes_rows(frames, take.eyes)
     return LandmarkTrack(np.array(frames), np.array(times), np.array(pts), w, h, source=str(video_path),
-                         eyes=eye_rows)
+                         eyes=eye_rows, scores=take.scores)
 
 
 def resolve_camera(camera, image_size: tuple[int, int] | None) -> Camera:

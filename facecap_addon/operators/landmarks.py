@@ -38,13 +38,15 @@ class FACECAP_OT_detect_landmarks(StepOperator, bpy.types.Operator):
         movie = clip(context)
         checked_reader(movie)
         aam = load_aam(abspath(s.aam_path)) if self.use_aam else None
-        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam, eyes=bool(getattr(s, "gaze", True)))
+        gen = detect_steps(scene_io.clip_path(movie), s.detector, aam, eyes=bool(getattr(s, "gaze", True)),
+                           scores=float(getattr(s, "network_weight", 0.0)) > 0)
 
         def finish(track):
             scene_io.write_landmark_tracks(movie, track.frames, track.points)
             if track.eyes is not None:      # the iris centres, for the solve's gaze
                 scene_io.write_iris_tracks(movie, track.frames, track.eyes)
             scene_io.store_track_times(movie, track.times)
+            scene_io.store_network_scores(movie, track.scores)   # the solve's evidence for quiet shapes
             frames = track.frames
             lost = int(track.lost.sum())
             self.report({"INFO"}, f"{len(frames)} frames, face found on {len(frames) - lost}")
@@ -143,6 +145,8 @@ class FACECAP_OT_load_landmark_file(ImportHelper, bpy.types.Operator):
                                f"{movie.frame_duration} frames (0-based): choose the file made for this video")
         scene_io.write_landmark_tracks(movie, track.frames, track.points)
         scene_io.store_track_times(movie, track.times)
+        if track.scores is not None:       # the file's blendshape scores (else the clip keeps its own)
+            scene_io.store_network_scores(movie, track.scores)
         s.landmark_file = bpy.path.relpath(path) if bpy.data.filepath else path
         self.report({"INFO"}, f"{len(track)} frames from {path}, face on {len(track) - int(track.lost.sum())}")
 

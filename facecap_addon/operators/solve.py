@@ -29,12 +29,14 @@ def take_for_clip(movie, props, reader) -> TakeSource:
     size = (int(reader.width), int(reader.height))
     if tracks is None:
         take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None,
-                                     eyes=bool(getattr(props, "gaze", False)))
+                                     eyes=bool(getattr(props, "gaze", False)),
+                                     scores=float(getattr(props, "network_weight", 0.0)) > 0)
         take.fps = float(reader.fps)
         return take
     frames, pts = tracks
     times = scene_io.track_times(movie, frames, float(reader.fps))
     take = TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
+    take.scores = scene_io.network_scores(movie)    # kept by Detect Landmarks (MediaPipe)
     eyes = scene_io.read_iris_tracks(movie, len(frames))
     if eyes is not None:        # iris centres stored by Detect Landmarks: the solve's gaze
         take.eyes = {int(f): eyes[i] for i, f in enumerate(frames) if np.isfinite(eyes[i, :, 0]).any()}

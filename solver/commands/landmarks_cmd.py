@@ -49,6 +49,10 @@ def register(subparsers) -> None:
                    help="dlib only: never fall back to the slow CNN face detector when HOG finds no face")
     p.add_argument("--iris", action=argparse.BooleanOptionalAction, default=True,
                    help="videos: also write the iris centres (the solve's gaze; default on)")
+    p.add_argument("--scores", action=argparse.BooleanOptionalAction, default=True,
+                   help="videos with the mediapipe detector, CSV: also write MediaPipe's own blendshape "
+                        "scores (score_* columns; the solve's measurement of the shapes 68 points barely "
+                        "see; default on)")
     p.add_argument("--fps", type=number("--fps"), help="frame rate of an image folder (default 30)")
     p.add_argument("--max-frames", type=number("--max-frames"), help="stop after this many frames")
     p.add_argument("--overlay", help="also write a PNG contact sheet of a few frames with the points drawn")
@@ -158,19 +162,30 @@ def run(args) -> int:
         return _detect(args, plan, target, overlay, reader, source, smoother, aam, total, wanted, ext)
 
 
+def _frame_scores(source, image, names: list[str]) -> np.ndarray | None:
+    """The source's blendshape scores for ``image`` in the order of ``names``, or None."""
+    found = source.scores(image)
+    if found is None:
+        return None
+    at = dict(zip(*found))
+    return np.array([at.get(n, np.nan) for n in names], np.float64)
+
+
 def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, wanted, ext) -> int:
     """Detect every frame into the plan's staged files (renamed into place when the plan ends)."""
     from ..landmarks.io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
+    from ..landmarks.scores import MEDIAPIPE_SCORE_NAMES
 
     out = Path(args.out)
     tiles: list[np.ndarray] = []
     progress = ProgressLine(total)
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
     eyes: dict[int, np.ndarray] | None = {} if args.iris else None
+    score_names = list(MEDIAPIPE_SCORE_NAMES) if args.scores and ext == ".csv" and source.name == "mediapipe" else []
     n = lost = 0
     t0 = time.perf_counter()
     csv_writer = (LandmarkCsvWriter(plan.staged(target), reader.width, reader.height,
-                                    "kalman" if smoother else None, eyes=args.iris)
+                                    "kalman" if smoother else None, eyes=args.iris, score_names=score_names)
                   if ext == ".csv" else None)
     try:
         if csv_writer:
@@ -181,6 +196,7 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
                 pts = np.asarray(aam.refine(frame.image, pts), dtype=np.float64)
             if eyes is not None and pts is not None:
                 eyes[frame.index] = source.eyes(frame.image, pts)   # from the unsmoothed lids
+            scores = _frame_scores(source, frame.image, score_names) if score_names and pts is not None else None
             if smoother is not None:
                 if pts is None:
                     smoother.reset()  # no smoothing across a loss: the face may come back elsewhere
@@ -189,7 +205,8 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
             if pts is None:
                 lost += 1
             if csv_writer:
-                csv_writer.write(frame.index, frame.time, pts, None if eyes is None else eyes.get(frame.index))
+                csv_writer.write(frame.index, frame.time, pts, None if eyes is None else eyes.get(frame.index),
+                                 scores)
             else:
                 json_rows.append((frame.index, frame.time, pts))
             if frame.index in wanted:
@@ -218,4 +235,6 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
     print(f"landmarks: {n} frames, {lost} lost, {n / dt:.1f} frames/s ({mode}) -> {out}")
     if lost == n:
         print(f"warning: no face found in any frame of {args.video}", file=sys.stderr)
+    if score_names and getattr(source, "scores_error_", None):
+        print(f"warning: {source.scores_error_}; the file has no scores", file=sys.stderr)
     return 0

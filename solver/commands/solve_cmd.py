@@ -113,7 +113,8 @@ def take_from_args(args, settings):
                 print(f"landmarks: {args.landmarks} is already smoothed ({track.smoothed}): not smoothed again")
         take = TakeSource.from_track(track, args.landmarks)
     else:
-        take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze)
+        take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze,
+                                     scores=settings.network_weight > 0)
     if args.gaze_lens_frames:
         take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
     if args.neutral_frames:

@@ -104,6 +104,8 @@ class MediaPipeSource(LandmarkSource):
         self.last_box_: np.ndarray | None = None
         self.last_raw_: np.ndarray | None = None   # the last frame's 478 points (its iris centres)
         self.counts = {"lost": 0}
+        self._scorer = None
+        self.scores_error_: str | None = None    # why the blendshape scores cannot be had
 
     @property
     def W_(self) -> np.ndarray:
@@ -167,6 +169,26 @@ class MediaPipeSource(LandmarkSource):
 
         return no_eyes() if self.last_raw_ is None else eyes_from_mediapipe(self.last_raw_, points)
 
+    def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+        """MediaPipe FaceLandmarker's 51 ARKit scores for ``image`` (:mod:`solver.landmarks.scores`).
+
+        A second (Tasks API) landmarker runs for them, loaded on first use: about as costly as the
+        landmarks (17 ms a frame on one core here, 640×480). Without its model file there are none,
+        and ``scores_error_`` says why."""
+        if image is None:
+            return None
+        if self._scorer is None and self.scores_error_ is None:
+            from .scores import BlendshapeScorer
+
+            try:
+                self._scorer = BlendshapeScorer(self.model_path)
+            except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
+                self.scores_error_ = f"MediaPipe's blendshape scores are not available: {exc}"
+        if self._scorer is None:
+            return None
+        values = self._scorer.scores(image)
+        return None if values is None else (self._scorer.names, values)
+
     def reset(self) -> None:
         self.close()
         self.last_box_ = None
@@ -176,6 +198,9 @@ class MediaPipeSource(LandmarkSource):
         if self._mesh is not None:
             self._mesh.close()
             self._mesh = None
+        if self._scorer is not None:
+            self._scorer.close()
+            self._scorer = None
         if self._fallback is not None:
             self._fallback.close()
             self._fallback = None
@@ -256,6 +281,7 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
                          landmarks_path: str | os.PathLike | None = None,
                          start: int | None = None,
                          eyes_out: dict | None = None,
+                         scores_out=None,
                          ) -> Iterator[tuple[int, float, np.ndarray | None]]:
     """Yield ``(frame_index, time_s, points (68, 2) | None)`` for every frame (raw, unsmoothed).
 
@@ -272,6 +298,9 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
         eyes_out: a dict to fill with ``frame_index → eyes (2, 3)`` (iris centres, see
             :meth:`LandmarkSource.eyes`) for every frame with landmarks, each before its frame is
             yielded; None: eyes are not looked for (no cost).
+        scores_out: a :class:`~solver.landmarks.scores.TakeScores` to fill with the detector's own
+            blendshape scores (:meth:`LandmarkSource.scores`) of every frame with landmarks, each
+            before its frame is yielded (its ``error`` says why there are none); None: not asked for.
     """
     from .video import open_video
 
@@ -290,6 +319,11 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
                 points = np.asarray(refiner.refine(frame.image, points), dtype=np.float64)
             if eyes_out is not None and points is not None:
                 eyes_out[frame.index] = source.eyes(frame.image, points)
+            if scores_out is not None and points is not None:
+                found = source.scores(frame.image)
+                if found is not None:
+                    scores_out.add(frame.index, *found)
+                scores_out.error = getattr(source, "scores_error_", None)
             yield frame.index, frame.time, points
     finally:
         source.close()

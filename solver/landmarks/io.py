@@ -8,6 +8,8 @@ Formats (detected from the file's content, not only its extension):
   Optionally six more columns ``iris_rx,iris_ry,iris_rc,iris_lx,iris_ly,iris_lc``: the iris / pupil
   centre and its confidence of the performer's right and left eye (:mod:`solver.landmarks.eyes`;
   empty cells = no centre). Files without them read as before (no eyes).
+  Optionally, after those, ``score_<ARKit name>`` columns: the detector's own blendshape scores
+  (:mod:`solver.landmarks.scores`; MediaPipe's), all empty on a frame without them.
 * **OpenFace 2.0 CSV** (``FeatureExtraction`` output) — columns ``frame, face_id, timestamp, confidence,
   success, …, x_0…x_67, y_0…y_67, …`` (names may have leading spaces). OpenFace numbers frames from 1;
   they are converted to 0-based. Rows with ``success`` = 0 become lost frames. With several faces the
@@ -46,6 +48,8 @@ N_POINTS = 68
 SOLVER_COLUMNS = ["frame", "time"] + [f"{a}{i}" for i in range(N_POINTS) for a in ("x", "y")]
 #: Optional iris-centre columns after the landmarks: x, y, confidence of the right, then the left eye.
 IRIS_COLUMNS = [f"iris_{e}{a}" for e in ("r", "l") for a in ("x", "y", "c")]
+#: Prefix of the optional blendshape-score columns (after the iris columns, if any).
+SCORE_PREFIX = "score_"
 JSON_FORMAT = "facecap-landmarks"
 #: Bounds of a track's frame indices (11 days at 1000 fps) and image sides.
 MAX_FRAME_INDEX = 10**9
@@ -76,6 +80,8 @@ class LandmarkTrack:
     #: (raw detections). A solve does not smooth such a track again (no double smoothing).
     smoothed: str | None = field(default=None, compare=False)
     eyes: np.ndarray | None = field(default=None, compare=False)
+    #: The detector's own blendshape scores (:class:`~solver.landmarks.scores.TakeScores`), or None.
+    scores: object = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=np.float64).reshape(-1, N_POINTS, 2)
@@ -134,9 +140,10 @@ class LandmarkTrack:
     @classmethod
     def from_frames(cls, items: Iterable[tuple[int, float, np.ndarray | None]],
                     width: int | None = None, height: int | None = None,
-                    eyes: dict[int, np.ndarray] | None = None) -> "LandmarkTrack":
+                    eyes: dict[int, np.ndarray] | None = None, scores=None) -> "LandmarkTrack":
         """Build from ``(frame, time, points or None)`` tuples (e.g. ``iter_video_landmarks``);
-        ``eyes`` maps frame indices to their (2, 3) eyes (None: the track has no eyes)."""
+        ``eyes`` maps frame indices to their (2, 3) eyes (None: the track has no eyes); ``scores``
+        the detector's blendshape scores (:class:`~solver.landmarks.scores.TakeScores`)."""
         frames, times, pts = [], [], []
         for frame, time, p in items:
             frames.append(frame)
@@ -146,7 +153,7 @@ class LandmarkTrack:
         points = np.stack(pts) if pts else np.zeros((0, N_POINTS, 2))
         eye_rows = None if eyes is None else eyes_rows(frames, eyes)
         return cls(np.array(frames, dtype=np.int64), np.array(times, dtype=np.float64), points,
-                   width, height, eyes=eye_rows)
+                   width, height, eyes=eye_rows, scores=scores)
 
     @classmethod
     def single(cls, points: np.ndarray, width: int | None = None,
@@ -263,11 +270,25 @@ def _parse_size_comment(s: str, width, height):
     return width, height
 
 
+def _split_optional_columns(header: list[str]) -> tuple[list[str], bool, list[str]]:
+    """``(landmark columns, with iris columns, score names)`` of a solver CSV header."""
+    n_score = 0
+    while n_score < len(header) and header[len(header) - 1 - n_score].startswith(SCORE_PREFIX):
+        n_score += 1
+    names = [h[len(SCORE_PREFIX):] for h in header[len(header) - n_score:]]
+    base = header[:len(header) - n_score]
+    with_eyes = base[len(SOLVER_COLUMNS):] == IRIS_COLUMNS
+    return (base[:len(SOLVER_COLUMNS)] if with_eyes else base), with_eyes, names
+
+
 def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: int) -> LandmarkTrack:
-    with_eyes = header == SOLVER_COLUMNS + IRIS_COLUMNS
-    if header != SOLVER_COLUMNS and not with_eyes:
+    base, with_eyes, score_names = _split_optional_columns(header)
+    if len(set(score_names)) != len(score_names) or "" in score_names:
+        raise InputFileError(f"{path}, line {header_lineno}: the score_ columns must each name one "
+                             "blendshape, once (e.g. score_cheekPuff)")
+    if base != SOLVER_COLUMNS:
         missing = [c for c in SOLVER_COLUMNS if c not in header]
-        extra = [c for c in header if c not in SOLVER_COLUMNS + IRIS_COLUMNS]
+        extra = [c for c in header if c not in SOLVER_COLUMNS + IRIS_COLUMNS and not c.startswith(SCORE_PREFIX)]
         what = []
         if missing:
             what.append(f"missing {', '.join(missing[:5])}{'…' if len(missing) > 5 else ''}")
@@ -277,7 +298,7 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
             what.append("columns out of order")
         raise InputFileError(f"{path}, line {header_lineno}: wrong columns ({'; '.join(what)}); "
                              f"expected frame,time,x0,y0,…,x67,y67 ({len(SOLVER_COLUMNS)} columns)")
-    frames, times, pts, eyes = [], [], [], []
+    frames, times, pts, eyes, score_rows = [], [], [], [], []
     n_cols = len(header)
     for lineno, row in body:
         if not row or all(not c.strip() for c in row):
@@ -287,6 +308,9 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
         if len(row) != n_cols:
             raise InputFileError(f"{path}, line {lineno}: {len(row)} values, expected {n_cols} "
                                  "(frame, time and 68 x/y pairs; leave cells empty for a lost frame)")
+        if score_names:
+            score_rows.append(_csv_scores(row[len(row) - len(score_names):], score_names, path, lineno))
+            row = row[:len(row) - len(score_names)]
         if with_eyes:
             eyes.append(_csv_eyes(row[len(SOLVER_COLUMNS):], path, lineno))
             row = row[:len(SOLVER_COLUMNS)]
@@ -310,8 +334,27 @@ def _parse_solver_csv(header, body, path: Path, width, height, header_lineno: in
         pts.append(p)
     if not frames:
         raise InputFileError(f"{path}: header but no landmark rows")
+    scores = None
+    if score_names:
+        from .scores import TakeScores
+
+        scores = TakeScores()
+        for f, v, p in zip(frames, score_rows, pts):
+            if v is not None and not np.isnan(p).any():     # a lost frame keeps no scores
+                scores.add(f, score_names, v)
     return LandmarkTrack(np.array(frames), np.array(times), np.stack(pts), width, height,
-                         eyes=np.array(eyes) if with_eyes else None)
+                         eyes=np.array(eyes) if with_eyes else None, scores=scores)
+
+
+def _csv_scores(cells, names: list[str], path: Path, lineno: int) -> np.ndarray | None:
+    """A frame's scores from its score cells (None when all are empty)."""
+    cells = [c.strip() for c in cells]
+    if all(c == "" for c in cells):
+        return None
+    if any(c == "" for c in cells):
+        raise InputFileError(f"{path}, line {lineno}: some score_ cells are empty; leave all of a "
+                             "frame's scores empty, or fill them all")
+    return np.array([_num(c, path, lineno, SCORE_PREFIX + n) for c, n in zip(cells, names)], np.float64)
 
 
 def _csv_eyes(cells, path: Path, lineno: int) -> np.ndarray:
@@ -520,15 +563,30 @@ def write_landmarks_csv(path: str | os.PathLike, track: LandmarkTrack) -> None:
     if track.image_size is not None:
         out.write(f"# width={track.width} height={track.height}\n")
     with_eyes = track.eyes is not None
-    out.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if with_eyes else [])) + "\n")
+    names = _score_names(track.scores)
+    out.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if with_eyes else [])
+                       + [SCORE_PREFIX + n for n in names]) + "\n")
     flat = track.points.reshape(len(track), -1)
     for i in range(len(track)):
         row = flat[i]
         cells = [""] * row.size if np.isnan(row).any() else [f"{v:.3f}" for v in row]
         if with_eyes:
             cells += _eye_cells(track.eyes[i])
+        if names:
+            cells += _score_cells(track.scores.get(int(track.frames[i]), names), len(names))
         out.write(f"{int(track.frames[i])},{track.times[i]:.6f}," + ",".join(cells) + "\n")
     atomic_write_text(path, out.getvalue())
+
+
+def _score_names(scores) -> list[str]:
+    """The score columns a track's scores need (none without scores)."""
+    return list(scores.names) if scores is not None and len(scores) and scores.names else []
+
+
+def _score_cells(values: np.ndarray | None, n: int) -> list[str]:
+    if values is None or np.isnan(values).any():
+        return [""] * n
+    return [f"{v:.4f}" for v in values]
 
 
 def _eye_cells(eyes: np.ndarray | None) -> list[str]:
@@ -551,9 +609,10 @@ class LandmarkCsvWriter:
     """
 
     def __init__(self, path: str | os.PathLike, width: int | None = None, height: int | None = None,
-                 smoothed: str | None = None, eyes: bool = False) -> None:
+                 smoothed: str | None = None, eyes: bool = False, score_names=None) -> None:
         self.path = Path(path)
         self.eyes = bool(eyes)   # write the iris columns
+        self.score_names = list(score_names or [])   # write these score_ columns
         self.width, self.height = width, height
         self.smoothed = smoothed
         self.rows = 0
@@ -568,12 +627,15 @@ class LandmarkCsvWriter:
             self._fh.write(f"# width={int(self.width)} height={int(self.height)}\n")
         if self.smoothed:
             self._fh.write(f"# smoothed={self.smoothed}\n")
-        self._fh.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if self.eyes else [])) + "\n")
+        self._fh.write(",".join(SOLVER_COLUMNS + (IRIS_COLUMNS if self.eyes else [])
+                                + [SCORE_PREFIX + n for n in self.score_names]) + "\n")
         return self
 
-    def write(self, frame: int, time: float, points: np.ndarray | None, eyes: np.ndarray | None = None) -> None:
+    def write(self, frame: int, time: float, points: np.ndarray | None, eyes: np.ndarray | None = None,
+              scores: np.ndarray | None = None) -> None:
         """Append one frame; ``points`` (68, 2) or None for a lost frame; ``eyes`` (2, 3) or None
-        (written only when the writer was opened with ``eyes=True``)."""
+        (written only when the writer was opened with ``eyes=True``); ``scores`` in the order of
+        ``score_names`` or None."""
         if points is None or np.isnan(points).any():
             cells = "," * (2 * N_POINTS - 1)
             self.lost += 1
@@ -581,6 +643,8 @@ class LandmarkCsvWriter:
             cells = ",".join(f"{v:.3f}" for v in np.asarray(points, dtype=np.float64).reshape(-1))
         if self.eyes:
             cells += "," + ",".join(_eye_cells(None if points is None else eyes))
+        if self.score_names:
+            cells += "," + ",".join(_score_cells(None if points is None else scores, len(self.score_names)))
         self._fh.write(f"{int(frame)},{float(time):.6f},{cells}\n")
         self.rows += 1
 

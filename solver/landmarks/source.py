@@ -79,6 +79,11 @@ class LandmarkSource:
         """Counters for summaries (detector runs etc.)."""
         return {}
 
+    def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+        """The detector's own blendshape scores ``(ARKit names, values)`` for the frame just
+        processed (:mod:`solver.landmarks.scores`); None: this source gives none."""
+        return None
+
     def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
         """Iris / pupil centres (2, 3) ``x, y, confidence`` of the frame just processed
         (:mod:`solver.landmarks.eyes`); by default located in the image inside the lid landmarks

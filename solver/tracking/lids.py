@@ -102,11 +102,13 @@ def lid_targets(neutral: np.ndarray, deltas: np.ndarray, columns: tuple[int, int
 
 
 class MeasuredTerm:
-    """``E(α) = κ·Σ (α_i − target_i)²`` over a few shapes: a measurement of them, as a prior term
-    (``value_grad_hess``), optionally added to another prior (``base``)."""
+    """``E(α) = κ·Σ s_i (α_i − target_i)²`` over a few shapes: a measurement of them, as a prior
+    term (``value_grad_hess``), optionally added to another prior (``base``). Targets are
+    ``(shape, target)`` or ``(shape, target, s_i)`` (``s_i`` 1 when not given)."""
 
-    def __init__(self, targets: list[tuple[int, float]], weight: float, base=None) -> None:
-        self.targets, self.weight, self.base = list(targets), float(weight), base
+    def __init__(self, targets: list[tuple], weight: float, base=None) -> None:
+        self.targets = [(int(t[0]), float(t[1]), float(t[2]) if len(t) > 2 else 1.0) for t in targets]
+        self.weight, self.base = float(weight), base
 
     def value_grad_hess(self, alpha: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         n = len(alpha)
@@ -115,11 +117,11 @@ class MeasuredTerm:
             g, H = np.array(g, np.float64), np.array(H, np.float64)
         else:
             E, g, H = 0.0, np.zeros(n), np.zeros((n, n))
-        for i, t in self.targets:
-            d = float(alpha[i]) - t
-            E += self.weight * d * d
-            g[i] += 2.0 * self.weight * d
-            H[i, i] += 2.0 * self.weight
+        for i, t, scale in self.targets:
+            d, k = float(alpha[i]) - t, self.weight * scale
+            E += k * d * d
+            g[i] += 2.0 * k * d
+            H[i, i] += 2.0 * k
         return float(E), g, H
 
 

@@ -204,6 +204,7 @@ class FaceTracker:
         self._pnp_mask = np.ones(68, bool)
         if s.jaw_mode == "downweight":
             self._pnp_mask[JAW_LANDMARKS] = False
+        self._measured: list[tuple[int, float]] | None = None   # this frame's (step's ``measured``)
         self.reset()
 
     def reset(self) -> None:
@@ -230,8 +231,13 @@ class FaceTracker:
         return self._basis_cache[1:]
 
     # ------------------------------------------------------------------ per frame
-    def step(self, landmarks: np.ndarray | None, time: float | None = None) -> FrameResult:
-        """Solve one frame. ``landmarks`` (68, 2) pixels, or None / containing NaN for a lost frame."""
+    def step(self, landmarks: np.ndarray | None, time: float | None = None,
+             measured: list[tuple[int, float]] | None = None) -> FrameResult:
+        """Solve one frame. ``landmarks`` (68, 2) pixels, or None / containing NaN for a lost frame;
+        ``measured``: ``[(shape column, weight)]`` measured by other means for this frame (the
+        detector's own scores, :mod:`solver.tracking.network`), added to the fit with
+        ``settings.network_weight``."""
+        self._measured = measured
         pts = None if landmarks is None else np.asarray(landmarks, dtype=np.float64)
         if pts is not None and pts.shape != (68, 2):
             raise FacecapError(f"landmarks must have shape (68, 2), got {pts.shape}")
@@ -354,9 +360,13 @@ class FaceTracker:
 
     def _frame_prior(self, pts=None, rvec=None, tvec=None):
         """The frame's prior term: the prior (its temporal term told the previous weights, scaled by
-        ``prior_scale``), plus the lids' blink measurement (:mod:`solver.tracking.lids`) when the
-        rest is calibrated and ``lid_weight`` > 0."""
+        ``prior_scale``), plus the frame's measured shapes (:meth:`step`'s ``measured``) when
+        ``network_weight`` > 0, plus the lids' blink measurement (:mod:`solver.tracking.lids`) when
+        the rest is calibrated and ``lid_weight`` > 0."""
         prior = self._prior_term()
+        weight = getattr(self.settings, "network_weight", 0.0)
+        if self._measured and weight > 0:
+            prior = MeasuredTerm(self._measured, weight, prior)
         if self._blink_columns is None or pts is None or rvec is None:
             return prior
         neutral, deltas, _ = self._basis()

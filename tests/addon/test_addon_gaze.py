@@ -135,3 +135,40 @@ def test_iris_tracks_round_trip_and_feed_the_clip_take(tmp_path):
     take = take_for_clip(clip, scene.facecap, checked_reader(clip))
     assert sorted(take.eyes) == [0, 1, 2, 3]
     np.testing.assert_allclose(take.eyes[2][1, :2], [100.25, 48.0], atol=1e-3)
+
+
+def test_network_scores_kept_with_the_clip_feed_the_clip_take(tmp_path):
+    """Detect Landmarks keeps MediaPipe's blendshape scores with the clip; a solve from the clip's
+    tracks reads them back (they survive a save and reload), and an edited property is not trusted."""
+    from tests.addon.test_addon_helpers import make_landmarks, make_video
+
+    from facecap_addon import scene_io
+    from facecap_addon.operators.common import checked_reader
+    from facecap_addon.operators.solve import take_for_clip
+    from solver.landmarks.scores import TakeScores
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    T = 6
+    assert bpy.ops.facecap.load_video(filepath=str(make_video(tmp_path / "t.mp4", T))) == {"FINISHED"}
+    scene = bpy.context.scene
+    clip = scene.facecap.clip
+    _w, pts, _cam = make_landmarks(make_rig(), T)
+    scene_io.write_landmark_tracks(clip, np.arange(T), pts)
+    assert scene_io.network_scores(clip) is None
+    scores = TakeScores()
+    for f in (0, 2, 5):
+        scores.add(f, ["cheekPuff", "jawOpen"], np.array([0.1 * f, 0.5]))
+    scene_io.store_network_scores(clip, scores)
+    path = tmp_path / "kept.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    scene = bpy.context.scene
+    clip = scene.facecap.clip
+    scene.facecap.use_clip_tracks = True
+    take = take_for_clip(clip, scene.facecap, checked_reader(clip))
+    assert take.scores.names == ["cheekPuff", "jawOpen"] and sorted(take.scores.by_frame) == [0, 2, 5]
+    np.testing.assert_allclose(take.scores.by_frame[5], [0.5, 0.5])
+    clip[scene_io.SCORES_PROPERTY] = [0.0, 1.0, 2.0]            # edited by hand: wrong length
+    assert scene_io.network_scores(clip) is None
+    scene_io.store_network_scores(clip, None)                    # forgotten
+    assert scene_io.SCORE_NAMES_PROPERTY not in clip and scene_io.network_scores(clip) is None

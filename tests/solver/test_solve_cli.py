@@ -195,7 +195,8 @@ def test_solve_video_with_dlib(tmp_path, capsys):
     video = shared_path("videos", "single_face.mp4")
     rig = shared_path("rigs", "ict_facekit")
     assert main(["solve", "--rig", str(rig), "--landmark-vertices", str(rig / "vertex_indices.json"),
-                 "--video", str(video), "--prior-method", "ridge", "--out", str(tmp_path / "w.csv")]) == 0
+                 "--video", str(video), "--detector", "dlib", "--prior-method", "ridge",
+                 "--out", str(tmp_path / "w.csv")]) == 0    # dlib: named (it was the default when written)
     take = read_livelink_csv(tmp_path / "w.csv")
     assert take.weights.shape[0] == 72 and np.isfinite(take.weights).all()
     jaw = take.names.index("jawOpen")

@@ -202,3 +202,56 @@ def test_streaming_writer_matches_and_is_atomic(tmp_path):
             raise RuntimeError("interrupted")
     assert path.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.csv"]
+
+
+def _scored_track() -> LandmarkTrack:
+    from solver.landmarks.scores import TakeScores
+
+    track = make_track()
+    scores = TakeScores()
+    for f in (10, 11, 13):                 # frame 12 is lost, frame 14 has no scores
+        scores.add(f, ["cheekPuff", "jawOpen"], np.array([0.1 * (f - 9), 0.25]))
+    track.scores = scores
+    return track
+
+
+def test_score_columns_round_trip_with_and_without_iris(tmp_path):
+    from solver.landmarks.io import IRIS_COLUMNS, LandmarkCsvWriter
+
+    track = _scored_track()
+    for eyes in (None, np.full((5, 2, 3), 5.0)):
+        track.eyes = eyes
+        path = tmp_path / "scored.csv"
+        write_landmarks_csv(path, track)
+        header = path.read_text().splitlines()[1].split(",")
+        assert header == SOLVER_COLUMNS + (IRIS_COLUMNS if eyes is not None else []) + ["score_cheekPuff", "score_jawOpen"]
+        back = read_landmarks(path)
+        assert_same(track, back)
+        assert back.scores.names == ["cheekPuff", "jawOpen"] and sorted(back.scores.by_frame) == [10, 11, 13]
+        np.testing.assert_allclose(back.scores.by_frame[13], [0.4, 0.25])
+        assert (back.eyes is None) == (eyes is None)
+    # the streaming writer writes the same columns
+    stream = tmp_path / "stream.csv"
+    with LandmarkCsvWriter(stream, 640, 360, score_names=["cheekPuff", "jawOpen"]) as w:
+        for frame, time, points in track:
+            w.write(frame, time, points, scores=track.scores.get(frame, ["cheekPuff", "jawOpen"]))
+    assert sorted(read_landmarks(stream).scores.by_frame) == [10, 11, 13]
+    # a file without scores reads as before
+    assert read_landmarks(tmp_path / "scored.csv").scores is not None
+    write_landmarks_csv(tmp_path / "plain.csv", make_track())
+    assert read_landmarks(tmp_path / "plain.csv").scores is None
+
+
+def test_score_column_errors_say_what_to_fix(tmp_path):
+    path = tmp_path / "bad.csv"
+    write_landmarks_csv(path, _scored_track())
+    lines = path.read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[-1] = ""
+    path.write_text("\n".join(lines[:2] + [",".join(cells)] + lines[3:]) + "\n")
+    with pytest.raises(InputFileError, match="line 3: some score_ cells are empty"):
+        read_landmarks(path)
+    lines[1] = lines[1].replace("score_jawOpen", "score_cheekPuff")
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputFileError, match="score_ columns must each name one blendshape, once"):
+        read_landmarks(path)

@@ -14,6 +14,7 @@ from solver.cli import main
 from solver.commands.landmarks_cmd import ProgressLine
 from solver.evaluation.figures import contact_sheet, face_tile
 from solver.landmarks.io import IRIS_COLUMNS, SOLVER_COLUMNS, read_landmarks
+from solver.landmarks.scores import MEDIAPIPE_SCORE_NAMES
 
 
 def run_cli(capsys, *argv):
@@ -39,6 +40,16 @@ def video_runs(tmp_path_factory):
 
 
 @pytest.mark.slow
+def _has_task_model() -> bool:
+    from solver.landmarks.mediapipe_source import find_task_model
+
+    try:
+        find_task_model()
+    except Exception:  # noqa: BLE001 - no model: no scores
+        return False
+    return True
+
+
 def test_video_summary_and_columns(video_runs):
     code, stdout, out = video_runs["smooth"]
     assert code == 0
@@ -46,8 +57,12 @@ def test_video_summary_and_columns(video_runs):
     lines = out.read_text().splitlines()
     assert lines[0] == "# width=640 height=360"
     assert lines[1] == "# smoothed=kalman"   # 'solve' does not smooth it again
-    assert lines[2].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS
     track = read_landmarks(out)
+    if _has_task_model():       # MediaPipe's own blendshape scores come along (the solve's evidence)
+        assert lines[2].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS + [f"score_{n}" for n in MEDIAPIPE_SCORE_NAMES]
+        assert sorted(track.scores.by_frame) == list(range(72))
+    else:
+        assert lines[2].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS
     assert track.smoothed == "kalman" and read_landmarks(video_runs["raw"][2]).smoothed is None
     assert len(track) == 72 and not track.lost.any()
     # iris centres on (nearly) every frame, each inside its eye's lid contour
