@@ -31,6 +31,24 @@ from ..errors import FacecapError
 DRIVEN = ("eyeBlinkLeft", "eyeBlinkRight", "mouthSmileLeft", "mouthSmileRight", "jawOpen",
           "browInnerUp", "browOuterUpLeft", "browOuterUpRight", "browDownLeft", "browDownRight")
 
+#: Channels a warped clip cannot show (its irises are the photo's; ICT-FaceKit has no tongue):
+#: left out of :func:`take_channels`.
+UNSHOWABLE = ("eyeLook", "tongueOut")
+
+
+def take_channels(names: list[str]) -> tuple[str, ...]:
+    """Every blendshape channel of a take (ARKit, e.g. Live Link's PascalCase ``MouthSmileLeft``)
+    but the :data:`UNSHOWABLE` ones: the truth of ``bench_real.py --truth full``, where a smile
+    comes with the companions the performer really made (at alex_rom_4's smile peak, mouthSmile
+    0.83 with mouthUpperUp 0.6, mouthStretch 0.54, mouthLowerDown 0.5, mouthShrugUpper 0.46).
+
+    >>> take_channels(["EyeBlinkLeft", "EyeLookInLeft", "MouthSmileLeft", "TongueOut"])
+    ('EyeBlinkLeft', 'MouthSmileLeft')
+    """
+    lowered = tuple(u.lower() for u in UNSHOWABLE)
+    return tuple(n for n in names if not n.lower().startswith(lowered))
+
+
 #: Shape groups scored for peaks and lag: group → ARKit base names (sides are matched by
 #: :func:`solver.names.shape_key`, so ``eyeBlink`` covers eyeBlinkLeft, eyeBlink_L, …).
 GROUPS = {"blink": ("eyeBlink",), "smile": ("mouthSmile",), "jaw": ("jawOpen",),
