@@ -382,7 +382,7 @@ def _landmarks_for(args, i: int, video: str, settings, tracks: dict):
         return track
     # only the frames to solve are detected (--start/--end)
     steps = detect_steps(video, settings.detector, args.aam, 1, settings.frame_start, settings.frame_end,
-                         eyes=settings.gaze, scores=settings.network_weight > 0)
+                         eyes=settings.gaze, scores=settings.uses_network_scores)
     track = run_steps(steps,
                       _progress_logger(f"{Path(video).name}: detecting"))
     log(f"{Path(video).name}: {len(track)} frames, face found on {len(track) - int(track.lost.sum())}")

@@ -114,7 +114,7 @@ class CaptureSession:
                 if (i + 1) % chunk == 0:
                     yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
             screened = iter(smooth_take_landmarks(gathered, settings) if settings.smooth_landmarks else gathered)
-        neutral = settings.neutral_calibration != "off" and settings.actor_calibration != "online"
+        neutral = settings.calibrates_rest
         if settings.actor_calibration == "take" or neutral:
             frames = []
             for i, row in enumerate(screened):
@@ -164,7 +164,7 @@ class CaptureSession:
         prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
         closed = closed_levels(first.landmarks, first.lost)   # how far this detector shuts these eyes
         tracked = ~first.lost
-        measured = network_targets(take.scores, rig.names) if settings.network_weight > 0 else None
+        measured = network_targets(take.scores, rig.names) if settings.uses_network_scores else None
         if take.neutral_frames is not None:
             rest = tracked & np.isin(first.frames, list(take.neutral_frames))
             if not rest.any():

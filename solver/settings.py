@@ -249,6 +249,19 @@ class CaptureSettings(TrackerSettings):
     gaze: bool = True
     neutral_calibration: str = "auto"
 
+    @property
+    def calibrates_rest(self) -> bool:
+        """True when a solve of a whole take first finds the performer's rest (neutral calibration;
+        not with online actor calibration, which learns the actor as it goes)."""
+        return self.neutral_calibration != "off" and self.actor_calibration != "online"
+
+    @property
+    def uses_network_scores(self) -> bool:
+        """True when the solve reads the detector's own blendshape scores: ``network_weight`` > 0
+        and a calibrated rest, which they are measured from (:mod:`solver.tracking.network`).
+        Entry points detect them only then: they cost a second network pass."""
+        return self.network_weight > 0 and self.calibrates_rest
+
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.actor_calibration not in ACTOR_CALIBRATIONS:

@@ -22,21 +22,22 @@ from .common import (StepJob, StepOperator, abspath, checked_reader, clip, poll_
 from .prior import prior_file
 
 
-def take_for_clip(movie, props, reader) -> TakeSource:
+def take_for_clip(movie, props, reader, scores: bool = True) -> TakeSource:
     """The take of a clip: its 68 FaceCap tracks (the user's corrections) and iris tracks when
-    present and wanted, else landmarks (and, with gaze, iris centres) detected from the video."""
+    present and wanted, else landmarks (and, with gaze, iris centres) detected from the video;
+    with ``scores``, the detector's blendshape scores (kept with the clip, or detected)."""
     tracks = scene_io.read_landmark_tracks(movie, int(movie.frame_duration)) if props.use_clip_tracks else None
     size = (int(reader.width), int(reader.height))
     if tracks is None:
         take = TakeSource.from_video(scene_io.clip_path(movie), props.detector, abspath(props.aam_path) or None,
                                      eyes=bool(getattr(props, "gaze", False)),
-                                     scores=float(getattr(props, "network_weight", 0.0)) > 0)
+                                     scores=scores)
         take.fps = float(reader.fps)
         return take
     frames, pts = tracks
     times = scene_io.track_times(movie, frames, float(reader.fps))
     take = TakeSource.from_arrays(pts, times, frames, size, float(reader.fps), movie.name)
-    take.scores = scene_io.network_scores(movie)    # kept by Detect Landmarks (MediaPipe)
+    take.scores = scene_io.network_scores(movie) if scores else None   # kept by Detect Landmarks
     eyes = scene_io.read_iris_tracks(movie, len(frames))
     if eyes is not None:        # iris centres stored by Detect Landmarks: the solve's gaze
         take.eyes = {int(f): eyes[i] for i, f in enumerate(frames) if np.isfinite(eyes[i, :, 0]).any()}
@@ -73,7 +74,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
     warning = no_prior_warning(s, bool(path)) if prior is None else ""
     if op is not None:
         op.report({"WARNING"}, warning) if warning else op.report({"INFO"}, prior_line(s, path))
-    take = take_for_clip(movie, s, reader)
+    take = take_for_clip(movie, s, reader, scores=settings.uses_network_scores)
     take.neutral_frames = marked_neutral_frames(s)
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)

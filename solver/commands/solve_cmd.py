@@ -114,7 +114,7 @@ def take_from_args(args, settings):
         take = TakeSource.from_track(track, args.landmarks)
     else:
         take = TakeSource.from_video(args.video, detector=settings.detector, aam=args.aam, eyes=settings.gaze,
-                                     scores=settings.network_weight > 0)
+                                     scores=settings.uses_network_scores)
     if args.gaze_lens_frames:
         take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
     if args.neutral_frames:

@@ -144,3 +144,11 @@ def test_a_landmark_files_scores_reach_the_take(tmp_path):
     write_landmarks_csv(tmp_path / "scored.csv", track)
     take = TakeSource.from_track(read_landmarks(tmp_path / "scored.csv"))
     assert take.scores.names == SCORE_NAMES and sorted(take.scores.by_frame) == [0, 1, 2, 3]
+
+
+def test_scores_are_asked_for_only_when_the_solve_reads_them():
+    assert CaptureSettings().uses_network_scores
+    assert not CaptureSettings(network_weight=0.0).uses_network_scores
+    assert not CaptureSettings(neutral_calibration="off").uses_network_scores   # nothing to measure from
+    assert not CaptureSettings(actor_calibration="online").uses_network_scores
+    assert CaptureSettings(actor_calibration="take").uses_network_scores
