@@ -174,7 +174,7 @@ class CaptureSession:
             offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
                                               first.tvecs[rest], settings.jaw_mode), "marked frames"
         elif tracked.sum() >= 3:
-            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed, measured)
+            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed)
         else:
             return first           # too little tracked to calibrate on
         seconds = _time.perf_counter() - t0 + first.solve_seconds
@@ -186,12 +186,14 @@ class CaptureSession:
         return final
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
-                     prior, lid_closed=None, measured: dict | None = None) -> tuple[np.ndarray, str]:
+                     prior, lid_closed=None) -> tuple[np.ndarray, str]:
         """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
         the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
         least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
-        a prior, the residual alone), each trial with the terms the final solve has (the lids', and
-        ``measured``: the detector's scores). Returns the offsets and the candidate's name."""
+        a prior, the residual alone), each trial with the lids' term. Not with the detector's
+        scores (:mod:`solver.tracking.network`): their energy in the score flipped
+        ``single_face.mp4``'s rest to its smile (dlib, ridge prior: smile 0.98 → 0.06, pucker and
+        frown 1.0). Returns the offsets and the candidate's name."""
         from .fitting.neutral import lifted_residuals, rest_candidates
 
         rows = np.flatnonzero(~first.lost)
@@ -204,9 +206,8 @@ class CaptureSession:
         best, best_score = "every frame", np.inf
         for name, offsets in candidates.items():
             tracker = self._tracker(rig, settings, offsets, prior, lid_closed)
-            solved = [r for r in (tracker.step(pts if reject is None else None, t,
-                                               None if measured is None else measured.get(frame))
-                                  for frame, t, pts, reject in trial) if not r.lost]
+            solved = [r for r in (tracker.step(pts if reject is None else None, t)
+                                  for _, t, pts, reject in trial) if not r.lost]
             if not solved:
                 continue
             energy = np.nan_to_num(np.mean([r.prior_energy for r in solved]) / 68) if prior is not None else 0.0

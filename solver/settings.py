@@ -129,10 +129,10 @@ class TrackerSettings:
         Weight (px² per unit of weight²) of MediaPipe's own blendshape scores in the fit once the
         rest is calibrated, for the shapes 68 points barely see: puffed cheeks, rolled, pressed or
         shrugged lips, a jaw pushed forward. See :mod:`solver.tracking.network`. 0 turns it off,
-        and the scores are then not computed.
+        and the scores are then not asked for (no second network pass on mediapipe 0.10.21).
         A one-off sweep on ``benchmarks/bench_real.py``'s MediaPipe tracks (with mouthPucker in the
-        set then): 3D error 0.105 cm without, 0.098 / 0.097 / 0.095 / 0.094 at 100 / 200 / 500 /
-        1000; but at 1000 the real videos' never-puckered segments follow the network's misreading
+        set and the term in the rest trials then): 3D error 0.105 cm without, 0.098 / 0.097 /
+        0.095 / 0.094 at 100 / 200 / 500 / 1000; but at 1000 the real videos' never-puckered segments follow the network's misreading
         (mouthPucker 0.23 / 0.25 against the hand labels' 0.2), at 200 they read 0.13 / 0.15.
     """
 

@@ -125,7 +125,8 @@ class TakeSource:
                    scores: bool = True) -> "TakeSource":
         """A take whose landmarks are detected frame by frame from a video or image folder; with
         ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib);
-        with ``scores`` the detector's own blendshape scores when it gives them (MediaPipe)."""
+        with ``scores`` MediaPipe's blendshape scores (:meth:`LandmarkSource.scores`; with its
+        landmarks, or a second pass for dlib and the legacy Face Mesh)."""
         from .landmarks.detectors import _load_aam, iter_video_landmarks  # imported only when a video is solved
         from .landmarks.scores import TakeScores
 
@@ -133,7 +134,7 @@ class TakeSource:
         aam = _load_aam(aam)  # a bad AAM file is an error now, not at the first frame
         count = int(reader.frame_count)
         found: dict[int, np.ndarray] | None = {} if eyes else None
-        network = TakeScores() if scores and str(detector).lower() == "mediapipe" else None
+        network = TakeScores() if scores else None
         return cls(_VideoFrames(path, detector, aam, iter_video_landmarks, found, network), count,
                    (int(reader.width), int(reader.height)), float(reader.fps), str(path),
                    (0, count - 1) if count > 0 else None, found, scores=network)

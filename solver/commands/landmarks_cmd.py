@@ -50,7 +50,7 @@ def register(subparsers) -> None:
     p.add_argument("--iris", action=argparse.BooleanOptionalAction, default=True,
                    help="videos: also write the iris centres (the solve's gaze; default on)")
     p.add_argument("--scores", action=argparse.BooleanOptionalAction, default=True,
-                   help="videos with the mediapipe detector, CSV: also write MediaPipe's own blendshape "
+                   help="videos, CSV: also write MediaPipe's own blendshape "
                         "scores (score_* columns; the solve's measurement of the shapes 68 points barely "
                         "see; default on)")
     p.add_argument("--fps", type=number("--fps"), help="frame rate of an image folder (default 30)")
@@ -181,7 +181,7 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
     progress = ProgressLine(total)
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
     eyes: dict[int, np.ndarray] | None = {} if args.iris else None
-    score_names = list(MEDIAPIPE_SCORE_NAMES) if args.scores and ext == ".csv" and source.name == "mediapipe" else []
+    score_names = list(MEDIAPIPE_SCORE_NAMES) if args.scores and ext == ".csv" else []
     n = lost = 0
     t0 = time.perf_counter()
     csv_writer = (LandmarkCsvWriter(plan.staged(target), reader.width, reader.height,

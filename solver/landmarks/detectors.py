@@ -105,6 +105,7 @@ class MediaPipeSource(LandmarkSource):
         self.last_raw_: np.ndarray | None = None   # the last frame's 478 points (its iris centres)
         self.counts = {"lost": 0}
         self._scorer = None
+        self._mesh_scores = None                 # the Tasks landmarker's scores of the face it found
         self.scores_error_: str | None = None    # why the blendshape scores cannot be had
 
     @property
@@ -129,10 +130,14 @@ class MediaPipeSource(LandmarkSource):
         h, w = image.shape[:2]
         rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB if image.ndim == 3 else cv2.COLOR_GRAY2RGB)
         faces = [f * (w, h) - 0.5 for f in self._mesh.detect(rgb)]
+        self._mesh_scores = None
         if not faces:
             return None
         boxes = np.array([[f[:, 0].min(), f[:, 1].min(), f[:, 0].max(), f[:, 1].max()] for f in faces])
-        pts = faces[choose_face(boxes, self.last_box_)]
+        chosen = choose_face(boxes, self.last_box_)
+        found = getattr(self._mesh, "last_scores_", None)
+        self._mesh_scores = found[chosen] if found and len(found) == len(faces) else None
+        pts = faces[chosen]
         self.last_box_ = np.array([pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()])
         return pts
 
@@ -172,22 +177,21 @@ class MediaPipeSource(LandmarkSource):
     def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
         """MediaPipe FaceLandmarker's 51 ARKit scores for ``image`` (:mod:`solver.landmarks.scores`).
 
-        A second (Tasks API) landmarker runs for them, loaded on first use: about as costly as the
-        landmarks (17 ms a frame on one core here, 640×480). Without its model file there are none,
-        and ``scores_error_`` says why."""
+        On the Tasks API (mediapipe ≥ 0.10.30) they come with the landmarks of the frame just
+        processed. On the legacy Face Mesh (0.10.21), and for a face found by the fallback, a
+        :class:`~solver.landmarks.scores.FrameScorer` runs for them (a second pass). Without its
+        model file there are none, and ``scores_error_`` says why."""
         if image is None:
             return None
-        if self._scorer is None and self.scores_error_ is None:
-            from .scores import BlendshapeScorer
-
-            try:
-                self._scorer = BlendshapeScorer(self.model_path)
-            except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
-                self.scores_error_ = f"MediaPipe's blendshape scores are not available: {exc}"
+        if self._mesh_scores is not None:
+            return self._mesh_scores
         if self._scorer is None:
-            return None
-        values = self._scorer.scores(image)
-        return None if values is None else (self._scorer.names, values)
+            from .scores import FrameScorer
+
+            self._scorer = FrameScorer(self.model_path)
+        found = self._scorer(image)
+        self.scores_error_ = self._scorer.error_
+        return found
 
     def reset(self) -> None:
         self.close()

@@ -175,6 +175,23 @@ class DlibSource(LandmarkSource):
     def stats(self) -> dict[str, int]:
         return dict(self.counts)
 
+    def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+        """MediaPipe's blendshape scores of the frame (dlib has none of its own): a
+        :class:`~solver.landmarks.scores.FrameScorer` pass, loaded on first use; None without
+        MediaPipe's model (``scores_error_`` says why)."""
+        from .scores import FrameScorer
+
+        if getattr(self, "_scorer", None) is None:
+            self._scorer = FrameScorer()
+        found = self._scorer(image)
+        self.scores_error_ = self._scorer.error_
+        return found
+
+    def close(self) -> None:
+        if getattr(self, "_scorer", None) is not None:
+            self._scorer.close()
+            self._scorer = None
+
     # ---------------------------------------------------------------- detection
     def detect_faces(self, gray: np.ndarray, index: int = 0, allow_cnn: bool = True) -> np.ndarray:
         """Face boxes ``(K, 4)`` in full-frame pixels: HOG first, then (rate-limited) the CNN."""

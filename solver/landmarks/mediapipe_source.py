@@ -178,8 +178,12 @@ class TasksFaceLandmarker:
             running_mode=modes.IMAGE if static else modes.VIDEO, num_faces=max_faces,
             min_face_detection_confidence=min_detection_confidence,
             min_face_presence_confidence=min_tracking_confidence,
-            min_tracking_confidence=min_tracking_confidence)
+            min_tracking_confidence=min_tracking_confidence,
+            output_face_blendshapes=True)   # the scores come with the landmarks, for ~1 ms a frame
         self.model_path_ = model
+        #: The last frame's blendshape scores per face found, ``(ARKit names, values)`` each
+        #: (``_neutral`` dropped), in the order :meth:`detect` returns the faces.
+        self.last_scores_: list[tuple[list[str], np.ndarray]] = []
         quiet_python_logging()
         self._quiet = hold_native_filter()   # absl/TFLite log lines off until close() (command line)
         try:
@@ -198,6 +202,9 @@ class TasksFaceLandmarker:
         else:
             self._ms += FRAME_MS
             res = self._landmarker.detect_for_video(image, self._ms)
+        self.last_scores_ = [([c.category_name for c in cats if c.category_name != "_neutral"],
+                              np.array([c.score for c in cats if c.category_name != "_neutral"], np.float64))
+                             for cats in (getattr(res, "face_blendshapes", None) or [])]
         return [np.array([(q.x, q.y) for q in face]) for face in (res.face_landmarks or [])]
 
     _release = LegacyFaceMesh._release

@@ -121,3 +121,33 @@ class BlendshapeScorer:
 
     def close(self) -> None:
         self._landmarker.close()
+
+
+class FrameScorer:
+    """MediaPipe's blendshape network run on whole frames, loaded on first use: a landmark
+    source's scores when its landmarks do not come with them (dlib; MediaPipe's legacy Face Mesh).
+    About as costly as MediaPipe's landmarks (17 ms a frame on one core here, 640×480). Without
+    the model file it gives None, and ``error_`` says why."""
+
+    def __init__(self, model_path: str | os.PathLike | None = None) -> None:
+        self.model_path = model_path
+        self.error_: str | None = None
+        self._scorer: BlendshapeScorer | None = None
+
+    def __call__(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+        if image is None:
+            return None
+        if self._scorer is None and self.error_ is None:
+            try:
+                self._scorer = BlendshapeScorer(self.model_path)
+            except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
+                self.error_ = f"MediaPipe's blendshape scores are not available: {exc}"
+        if self._scorer is None:
+            return None
+        values = self._scorer.scores(image)
+        return None if values is None else (self._scorer.names, values)
+
+    def close(self) -> None:
+        if self._scorer is not None:
+            self._scorer.close()
+            self._scorer = None

@@ -16,18 +16,17 @@ these shapes (a closed mouth as mouthPress and mouthShrug; on bench_real's james
 reads up to 0.2), and the performer's rest is what the calibrated fit calls 0. A take rarely
 holds one of these shapes for more than half its frames, so the median is its rest level. A
 one-off sweep on ``bench_real.py``'s MediaPipe tracks (weight 200, with mouthPucker and
-mouthFunnel in the set then): with the scores raw the neutral bias rose 0.042 → 0.048, measured
+mouthFunnel in the set and the term in the rest trials then): with the scores raw the neutral bias rose 0.042 → 0.048, measured
 from their 5th percentile 0.048, from the median 0.043, while the 3D error fell 0.105 → 0.097 cm.
 
-``python benchmarks/bench_real.py``, MediaPipe, all faces, without → with this term (weight
-200): neutral 0.042 → 0.043, blink 0.82 → 0.94 (breakingbad's 3/4 view 0.23 → 0.58, whose
-landmarks never shut far enough for :func:`~solver.tracking.lids.closed_levels`), smile 0.50 →
-0.52, brows 0.63 → 0.64, false-activation mean 0.071 → 0.069, 3D error 0.105 → 0.099 cm; jaw
-unchanged. The quiet shapes alone gave the 3D error (0.099) and the brows 0.66; a one-off
-prototype of the blinks gave 0.86 / 0.92 at 1.5 × / 5 × the weight (the shipped 5 ×, with
-:data:`MIN_BLINK_RANGE`, prints 0.94). The hand labels of the real videos
-(``benchmarks/check_labels.py``) stay 37 of 37; their shut eyes read 0.93–0.98 (was 0.88–0.95),
-their smiling open eyes 0.13–0.17 (was 0.22–0.29).
+``python benchmarks/bench_real.py``, all faces, without → with this term (weight 200):
+MediaPipe neutral 0.042 → 0.044, blink 0.82 → 0.94 (breakingbad's 3/4 view 0.23 → 0.57, whose
+landmarks never shut far enough for :func:`~solver.tracking.lids.closed_levels`), smile 0.50,
+jaw 0.86 → 0.85, brows 0.63, false-activation mean 0.071 → 0.070, 3D error 0.105 → 0.103 cm;
+dlib blink 0.66 → 0.84, 3D 0.129 → 0.125 cm. A one-off prototype of the blinks gave 0.86 / 0.92
+at 1.5 × / 5 × the weight. The hand labels of the real videos (``benchmarks/check_labels.py``)
+stay 37 of 37; with MediaPipe their shut eyes read 0.93–0.98 (was 0.88–0.95), their smiling open
+eyes 0.13–0.17 (was 0.22–0.29).
 """
 
 from __future__ import annotations
@@ -39,13 +38,14 @@ from ..names import map_shape_names
 #: ARKit shapes the network measures for the fit: those 68 points barely see. Not the smile (the
 #: network reads crying as smiling), the brows (it barely moves them), the lids' widening and
 #: squint (the lids' own term reads the opening from the landmarks, :mod:`solver.tracking.lids`;
-#: the blinks join apart, :data:`BLINK_SHAPES`) or the gaze (the irises, :mod:`solver.tracking.gaze`). One-off sweeps (MediaPipe): adding mouthSmile at weight
-#: 200–400 raised the smile peak 0.50 → 0.58–0.62 but the neutral bias 0.043 → 0.047–0.050 and
-#: the 3D error 0.097 → 0.101 cm, and it lowered the 3/4-view face's smile (0.70 → 0.54–0.57);
-#: mouthStretch and mouthLowerDown left the smile at 0.51. mouthPucker and mouthFunnel are left
-#: out because the network reads a talking mouth as puckered: with them the real videos'
-#: never-puckered segments read mouthPucker up to 0.13 / 0.15 (0.06 / 0.05 without the term, 0.23 /
-#: 0.25 at weight 1000, over the labels' 0.2), for 0.002 cm of the bench's 3D error.
+#: the blinks join apart, :data:`BLINK_SHAPES`) or the gaze (the irises,
+#: :mod:`solver.tracking.gaze`). One-off sweeps (MediaPipe, the term then in the rest trials too):
+#: adding mouthSmile at weight 200–400 raised the smile peak 0.50 → 0.58–0.62 but the neutral bias
+#: 0.043 → 0.047–0.050 and the 3D error 0.097 → 0.101 cm, and it lowered the 3/4-view face's smile
+#: (0.70 → 0.54–0.57); mouthStretch and mouthLowerDown left the smile at 0.51. mouthPucker and
+#: mouthFunnel are left out because the network reads a talking mouth as puckered: with them the
+#: real videos' never-puckered segments read mouthPucker up to 0.13 / 0.15 (0.06 / 0.05 without the
+#: term, 0.23 / 0.25 at weight 1000, over the labels' 0.2), for 0.002 cm of the bench's 3D error.
 QUIET_SHAPES = ("cheekPuff", "mouthRollLower", "mouthRollUpper", "mouthPressLeft", "mouthPressRight",
                 "mouthDimpleLeft", "mouthDimpleRight", "mouthShrugLower", "mouthShrugUpper", "jawForward")
 

@@ -129,7 +129,8 @@ def test_a_mediapipe_video_take_collects_the_networks_scores():
     values = np.array(list(scores.by_frame.values()))
     assert values.min() >= 0.0 and values.max() <= 1.0
     assert TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe", scores=False).scores is None
-    assert TakeSource.from_video(shared_path("videos", "single_face.mp4"), "dlib").scores is None
+    dlib = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "dlib", eyes=False)
+    assert [f for f, _, p in dlib.restricted(0, 2).frames if p is not None] == sorted(dlib.scores.by_frame) == [0, 1, 2]
 
 
 def test_a_landmark_files_scores_reach_the_take(tmp_path):
@@ -152,3 +153,30 @@ def test_scores_are_asked_for_only_when_the_solve_reads_them():
     assert not CaptureSettings(neutral_calibration="off").uses_network_scores   # nothing to measure from
     assert not CaptureSettings(actor_calibration="online").uses_network_scores
     assert CaptureSettings(actor_calibration="take").uses_network_scores
+
+
+def test_the_tasks_landmarkers_own_scores_come_with_its_face_without_a_second_pass():
+    """On the Tasks API the scores come with the landmarks: those of the face the source follows
+    (here the larger of two), and no second landmarker is loaded."""
+    from solver.landmarks.detectors import MediaPipeSource
+
+    class TasksMesh:
+        api = "face_landmarker"
+        last_scores_: list = []
+
+        def detect(self, rgb):
+            small = np.c_[np.linspace(0.1, 0.2, 478), np.linspace(0.1, 0.3, 478)]
+            large = np.c_[np.linspace(0.4, 0.9, 478), np.linspace(0.2, 0.9, 478)]
+            self.last_scores_ = [(["cheekPuff"], np.array([0.1])), (["cheekPuff"], np.array([0.7]))]
+            return [small, large]
+
+        def close(self):
+            pass
+
+    src = MediaPipeSource(fallback=False)
+    src._mesh = TasksMesh()
+    image = np.zeros((200, 200, 3), np.uint8)
+    assert src.process(image, 0) is not None
+    names, values = src.scores(image)
+    assert names == ["cheekPuff"] and values.tolist() == [0.7]
+    assert src._scorer is None and src.scores_error_ is None
