@@ -132,8 +132,9 @@ class TrackerSettings:
         and the scores are then not asked for (no second network pass on mediapipe 0.10.21).
         A one-off sweep on ``benchmarks/bench_real.py``'s MediaPipe tracks (with mouthPucker in the
         set and the term in the rest trials then): 3D error 0.105 cm without, 0.098 / 0.097 /
-        0.095 / 0.094 at 100 / 200 / 500 / 1000; but at 1000 the real videos' never-puckered segments follow the network's misreading
-        (mouthPucker 0.23 / 0.25 against the hand labels' 0.2), at 200 they read 0.13 / 0.15.
+        0.095 / 0.094 at 100 / 200 / 500 / 1000; but at 1000 the real videos' never-puckered
+        segments follow the network's misreading (mouthPucker 0.23 / 0.25 against the hand labels'
+        0.2), at 200 they read 0.13 / 0.15.
     """
 
     fps: float = 30.0
