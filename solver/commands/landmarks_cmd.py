@@ -235,6 +235,6 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
     print(f"landmarks: {n} frames, {lost} lost, {n / dt:.1f} frames/s ({mode}) -> {out}")
     if lost == n:
         print(f"warning: no face found in any frame of {args.video}", file=sys.stderr)
-    if score_names and getattr(source, "scores_error_", None):
+    if score_names and source.scores_error_:
         print(f"warning: {source.scores_error_}; the file has no scores", file=sys.stderr)
     return 0

@@ -1,4 +1,4 @@
-"""A peer to compare the solve with: MediaPipe FaceLandmarker's own 52 ARKit blendshape scores.
+"""A peer to compare the solve with: MediaPipe FaceLandmarker's own 51 ARKit blendshape scores.
 
 The Tasks FaceLandmarker (``output_face_blendshapes=True``) runs a small network on its face mesh
 and returns a score per ARKit blendshape. Its model file is the ``face_landmarker.task`` the default
@@ -14,23 +14,22 @@ import os
 import numpy as np
 
 from ..errors import FacecapError
-from ..landmarks.scores import BlendshapeScorer
+from ..landmarks.scores import FrameScorer
 
 
 def video_blendshapes(video_path: str | os.PathLike, model_path: str | os.PathLike | None = None
                       ) -> tuple[list[str], np.ndarray]:
-    """``(ARKit names, scores (T, 52))`` for every frame of a video; frames without a face are NaN."""
+    """``(ARKit names, scores (T, 51))`` for every frame of a video; frames without a face are NaN."""
     from ..landmarks.video import open_video
 
-    scorer = BlendshapeScorer(model_path)
-    rows: list[np.ndarray | None] = []
+    scorer = FrameScorer(model_path)
     try:
-        for frame in open_video(video_path).frames():
-            rows.append(scorer.scores(frame.image))
+        rows = [scorer(frame.image) for frame in open_video(video_path).frames()]
     finally:
         scorer.close()
-    if scorer.names is None:
+    if scorer.error_:
+        raise FacecapError(f"{video_path}: {scorer.error_}")
+    names = next((r[0] for r in rows if r is not None), None)
+    if names is None:
         raise FacecapError(f"{video_path}: MediaPipe found no face on any frame")
-    n = len(scorer.names)
-    return scorer.names, np.array([np.full(n, np.nan) if r is None else r for r in rows]).reshape(-1, n)
-
+    return names, np.array([np.full(len(names), np.nan) if r is None else r[1] for r in rows])

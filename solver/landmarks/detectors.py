@@ -104,9 +104,7 @@ class MediaPipeSource(LandmarkSource):
         self.last_box_: np.ndarray | None = None
         self.last_raw_: np.ndarray | None = None   # the last frame's 478 points (its iris centres)
         self.counts = {"lost": 0}
-        self._scorer = None
         self._mesh_scores = None                 # the Tasks landmarker's scores of the face it found
-        self.scores_error_: str | None = None    # why the blendshape scores cannot be had
 
     @property
     def W_(self) -> np.ndarray:
@@ -185,13 +183,7 @@ class MediaPipeSource(LandmarkSource):
             return None
         if self._mesh_scores is not None:
             return self._mesh_scores
-        if self._scorer is None:
-            from .scores import FrameScorer
-
-            self._scorer = FrameScorer(self.model_path)
-        found = self._scorer(image)
-        self.scores_error_ = self._scorer.error_
-        return found
+        return self._scores_from_frame(image)
 
     def reset(self) -> None:
         self.close()
@@ -202,9 +194,7 @@ class MediaPipeSource(LandmarkSource):
         if self._mesh is not None:
             self._mesh.close()
             self._mesh = None
-        if self._scorer is not None:
-            self._scorer.close()
-            self._scorer = None
+        self._close_scorer()
         if self._fallback is not None:
             self._fallback.close()
             self._fallback = None
@@ -327,7 +317,7 @@ def iter_video_landmarks(video_path: str | os.PathLike, detector: str | Landmark
                 found = source.scores(frame.image)
                 if found is not None:
                     scores_out.add(frame.index, *found)
-                scores_out.error = getattr(source, "scores_error_", None)
+                scores_out.error = source.scores_error_
             yield frame.index, frame.time, points
     finally:
         source.close()

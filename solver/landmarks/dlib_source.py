@@ -179,18 +179,10 @@ class DlibSource(LandmarkSource):
         """MediaPipe's blendshape scores of the frame (dlib has none of its own): a
         :class:`~solver.landmarks.scores.FrameScorer` pass, loaded on first use; None without
         MediaPipe's model (``scores_error_`` says why)."""
-        from .scores import FrameScorer
-
-        if getattr(self, "_scorer", None) is None:
-            self._scorer = FrameScorer()
-        found = self._scorer(image)
-        self.scores_error_ = self._scorer.error_
-        return found
+        return self._scores_from_frame(image)
 
     def close(self) -> None:
-        if getattr(self, "_scorer", None) is not None:
-            self._scorer.close()
-            self._scorer = None
+        self._close_scorer()
 
     # ---------------------------------------------------------------- detection
     def detect_faces(self, gray: np.ndarray, index: int = 0, allow_cnn: bool = True) -> np.ndarray:

@@ -158,6 +158,27 @@ class LegacyFaceMesh:
             self._release()
 
 
+def _image_module(bare):
+    """The module with ``Image`` and ``ImageFormat``: Tasks' own (≥ 0.10.30) or the framework
+    bindings (0.10.21, where ``mediapipe.Image`` lives)."""
+    try:
+        return _import("mediapipe.tasks.python.vision.core.image", bare)
+    except ImportError:
+        bindings = _import("mediapipe.python._framework_bindings", bare + ("mediapipe.python",))
+        image, frame = bindings.image, bindings.image_frame
+
+        class _Module:
+            Image = image.Image
+            ImageFormat = frame.ImageFormat
+        return _Module
+
+
+def _named_scores(categories) -> tuple[list[str], np.ndarray]:
+    """``(ARKit names, scores)`` of one face's blendshape categories, ``_neutral`` dropped."""
+    kept = [c for c in categories if c.category_name != "_neutral"]
+    return [c.category_name for c in kept], np.array([c.score for c in kept], np.float64)
+
+
 class TasksFaceLandmarker:
     """mediapipe ≥ 0.10.30 Tasks ``FaceLandmarker`` (VIDEO mode tracks; IMAGE mode when static)."""
 
@@ -170,7 +191,7 @@ class TasksFaceLandmarker:
         lib = _import("mediapipe.tasks.python.vision.face_landmarker", self._BARE)
         base = _import("mediapipe.tasks.python.core.base_options", self._BARE)
         mode = _import("mediapipe.tasks.python.vision.core.vision_task_running_mode", self._BARE)
-        self._image = _import("mediapipe.tasks.python.vision.core.image", self._BARE)
+        self._image = _image_module(self._BARE)
         modes = mode.VisionTaskRunningMode
         self.static = static
         options = lib.FaceLandmarkerOptions(
@@ -202,9 +223,7 @@ class TasksFaceLandmarker:
         else:
             self._ms += FRAME_MS
             res = self._landmarker.detect_for_video(image, self._ms)
-        self.last_scores_ = [([c.category_name for c in cats if c.category_name != "_neutral"],
-                              np.array([c.score for c in cats if c.category_name != "_neutral"], np.float64))
-                             for cats in (getattr(res, "face_blendshapes", None) or [])]
+        self.last_scores_ = [_named_scores(cats) for cats in (res.face_blendshapes or [])]
         return [np.array([(q.x, q.y) for q in face]) for face in (res.face_landmarks or [])]
 
     _release = LegacyFaceMesh._release

@@ -16,8 +16,7 @@ import os
 import cv2
 import numpy as np
 
-from ..errors import FacecapError
-from .mediapipe_source import FRAME_MS, TasksFaceLandmarker, _import, find_task_model
+from .mediapipe_source import TasksFaceLandmarker
 
 
 #: MediaPipe FaceLandmarker's score names, in its order (``_neutral`` dropped): the landmark CSV's
@@ -70,84 +69,34 @@ class TakeScores:
         return np.array([row[at[n]] if n in at else np.nan for n in names], np.float64)
 
 
-def _image_module(bare):
-    """The module with ``Image`` and ``ImageFormat``: Tasks' own (≥ 0.10.30) or the framework
-    bindings (0.10.21, where ``mediapipe.Image`` lives)."""
-    try:
-        return _import("mediapipe.tasks.python.vision.core.image", bare)
-    except ImportError:
-        bindings = _import("mediapipe.python._framework_bindings", bare + ("mediapipe.python",))
-        image, frame = bindings.image, bindings.image_frame
-
-        class _Module:
-            Image = image.Image
-            ImageFormat = frame.ImageFormat
-        return _Module
-
-
-class BlendshapeScorer:
-    """MediaPipe Tasks FaceLandmarker in VIDEO mode returning ARKit blendshape scores per frame."""
-
-    def __init__(self, model_path: str | os.PathLike | None = None) -> None:
-        bare = TasksFaceLandmarker._BARE
-        model = find_task_model(model_path)
-        try:
-            lib = _import("mediapipe.tasks.python.vision.face_landmarker", bare)
-            base = _import("mediapipe.tasks.python.core.base_options", bare)
-            mode = _import("mediapipe.tasks.python.vision.core.vision_task_running_mode", bare)
-            self._image = _image_module(bare)
-        except ImportError as exc:
-            raise FacecapError(f"MediaPipe's Tasks FaceLandmarker cannot be loaded: {exc}") from None
-        options = lib.FaceLandmarkerOptions(
-            base_options=base.BaseOptions(model_asset_path=str(model)),
-            running_mode=mode.VisionTaskRunningMode.VIDEO, num_faces=1,
-            output_face_blendshapes=True)
-        self._landmarker = lib.FaceLandmarker.create_from_options(options)
-        self._ms = 0
-        self.names: list[str] | None = None
-
-    def scores(self, image_bgr: np.ndarray) -> np.ndarray | None:
-        """The ARKit scores of the frame's face (``self.names`` order; ``_neutral`` dropped), or None."""
-        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
-        image = self._image.Image(image_format=self._image.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
-        self._ms += FRAME_MS
-        res = self._landmarker.detect_for_video(image, self._ms)
-        if not res.face_blendshapes:
-            return None
-        cats = [c for c in res.face_blendshapes[0] if c.category_name != "_neutral"]
-        if self.names is None:
-            self.names = [c.category_name for c in cats]
-        return np.array([c.score for c in cats], np.float64)
-
-    def close(self) -> None:
-        self._landmarker.close()
-
-
 class FrameScorer:
-    """MediaPipe's blendshape network run on whole frames, loaded on first use: a landmark
-    source's scores when its landmarks do not come with them (dlib; MediaPipe's legacy Face Mesh).
-    About as costly as MediaPipe's landmarks (17 ms a frame on one core here, 640×480). Without
-    the model file it gives None, and ``error_`` says why."""
+    """MediaPipe's blendshape network run on whole frames (a Tasks landmarker in VIDEO mode, one
+    face), loaded on first use: a landmark source's scores when its landmarks do not come with
+    them (dlib; MediaPipe's legacy Face Mesh). About as costly as MediaPipe's landmarks (17 ms a
+    frame on one core, 640×480, in a one-off timing). Without the model file it gives None, and
+    ``error_`` says why."""
 
     def __init__(self, model_path: str | os.PathLike | None = None) -> None:
         self.model_path = model_path
         self.error_: str | None = None
-        self._scorer: BlendshapeScorer | None = None
+        self._landmarker: TasksFaceLandmarker | None = None
 
-    def __call__(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
-        if image is None:
+    def __call__(self, image_bgr: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+        """``(ARKit names, scores)`` of the frame's face, or None (no face, no model)."""
+        if image_bgr is None:
             return None
-        if self._scorer is None and self.error_ is None:
+        if self._landmarker is None and self.error_ is None:
             try:
-                self._scorer = BlendshapeScorer(self.model_path)
+                self._landmarker = TasksFaceLandmarker(False, 1, 0.5, 0.5, model_path=self.model_path)
             except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
                 self.error_ = f"MediaPipe's blendshape scores are not available: {exc}"
-        if self._scorer is None:
+        if self._landmarker is None:
             return None
-        values = self._scorer.scores(image)
-        return None if values is None else (self._scorer.names, values)
+        self._landmarker.detect(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB))
+        found = self._landmarker.last_scores_
+        return found[0] if found else None
 
     def close(self) -> None:
-        if self._scorer is not None:
-            self._scorer.close()
-            self._scorer = None
+        if self._landmarker is not None:
+            self._landmarker.close()
+            self._landmarker = None
