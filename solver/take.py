@@ -122,7 +122,7 @@ class TakeSource:
 
     @classmethod
     def from_video(cls, path, detector: str = "dlib", aam=None, eyes: bool = True,
-                   scores: bool = True) -> "TakeSource":
+                   scores: bool = False) -> "TakeSource":
         """A take whose landmarks are detected frame by frame from a video or image folder; with
         ``eyes`` the iris centres too (MediaPipe's iris points, or located in the image for dlib);
         with ``scores`` MediaPipe's blendshape scores (:meth:`LandmarkSource.scores`; with its
@@ -212,7 +212,7 @@ def open_video_checked(path):
 
 
 def detect_steps(video_path, detector: str = "dlib", aam=None, chunk: int = 1,
-                 start: int | None = None, end: int | None = None, eyes: bool = True, scores: bool = True):
+                 start: int | None = None, end: int | None = None, eyes: bool = True, scores: bool = False):
     """Detect landmarks (and, with ``eyes``, iris centres; with ``scores``, the detector's own
     blendshape scores when it gives them) on every frame (or frames ``start``–``end``, inclusive),
     as steps → :class:`~solver.landmarks.io.LandmarkTrack`."""

@@ -204,7 +204,7 @@ class FaceTracker:
         self._pnp_mask = np.ones(68, bool)
         if s.jaw_mode == "downweight":
             self._pnp_mask[JAW_LANDMARKS] = False
-        self._measured: list[tuple[int, float]] | None = None   # this frame's (step's ``measured``)
+        self._measured: list[tuple[int, float, float]] | None = None   # this frame's (step's ``measured``)
         self.reset()
 
     def reset(self) -> None:
@@ -232,11 +232,11 @@ class FaceTracker:
 
     # ------------------------------------------------------------------ per frame
     def step(self, landmarks: np.ndarray | None, time: float | None = None,
-             measured: list[tuple[int, float]] | None = None) -> FrameResult:
+             measured: list[tuple[int, float, float]] | None = None) -> FrameResult:
         """Solve one frame. ``landmarks`` (68, 2) pixels, or None / containing NaN for a lost frame;
-        ``measured``: ``[(shape column, weight)]`` measured by other means for this frame (the
-        detector's own scores, :mod:`solver.tracking.network`), added to the fit with
-        ``settings.network_weight``."""
+        ``measured``: ``[(shape column, weight, scale)]`` measured by other means for this frame
+        (the detector's own scores, :func:`solver.tracking.network.network_targets`), added to the
+        fit with scale × ``settings.network_weight``."""
         self._measured = measured
         pts = None if landmarks is None else np.asarray(landmarks, dtype=np.float64)
         if pts is not None and pts.shape != (68, 2):
@@ -360,19 +360,20 @@ class FaceTracker:
 
     def _frame_prior(self, pts=None, rvec=None, tvec=None):
         """The frame's prior term: the prior (its temporal term told the previous weights, scaled by
-        ``prior_scale``), plus the frame's measured shapes (:meth:`step`'s ``measured``) when
-        ``network_weight`` > 0, plus the lids' blink measurement (:mod:`solver.tracking.lids`) when
-        the rest is calibrated and ``lid_weight`` > 0."""
+        ``prior_scale``), plus, as one :class:`~solver.tracking.lids.MeasuredTerm`, the frame's
+        measured shapes (:meth:`step`'s ``measured``) when ``network_weight`` > 0 and the lids'
+        blink measurement (:mod:`solver.tracking.lids`) when the rest is calibrated and
+        ``lid_weight`` > 0."""
+        s = self.settings
+        targets = ([(c, t, k * s.network_weight) for c, t, k in self._measured]
+                   if self._measured and s.network_weight > 0 else [])
+        if self._blink_columns is not None and pts is not None and rvec is not None:
+            neutral, deltas, _ = self._basis()
+            targets += [(c, t, s.lid_weight) for c, t in
+                        lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K,
+                                    self.lid_closed, self._wide_columns)]
         prior = self._prior_term()
-        weight = getattr(self.settings, "network_weight", 0.0)
-        if self._measured and weight > 0:
-            prior = MeasuredTerm(self._measured, weight, prior)
-        if self._blink_columns is None or pts is None or rvec is None:
-            return prior
-        neutral, deltas, _ = self._basis()
-        targets = lid_targets(neutral, deltas, self._blink_columns, pts, rvec, tvec, self.camera.K,
-                              self.lid_closed, self._wide_columns)
-        return MeasuredTerm(targets, self.settings.lid_weight, prior) if targets else prior
+        return MeasuredTerm(targets, 1.0, prior) if targets else prior
 
     def _prior_term(self):
         prior = self.prior

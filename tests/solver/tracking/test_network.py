@@ -121,15 +121,15 @@ def test_a_mediapipe_video_take_collects_the_networks_scores():
         mb.find_task_model()
     except Exception as exc:  # noqa: BLE001 - the Tasks model ships with the extension, not always here
         pytest.skip(f"no face_landmarker.task: {exc}")
-    take = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe", eyes=False)
+    take = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe", eyes=False, scores=True)
     frames = [f for f, _, p in take.restricted(0, 5).frames if p is not None]
     scores = take.scores
     assert scores.error is None and sorted(scores.by_frame) == frames and len(frames) == 6
     assert len(scores.names) == 51 and "cheekPuff" in scores.names and "_neutral" not in scores.names
     values = np.array(list(scores.by_frame.values()))
     assert values.min() >= 0.0 and values.max() <= 1.0
-    assert TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe", scores=False).scores is None
-    dlib = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "dlib", eyes=False)
+    assert TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe").scores is None   # not asked for
+    dlib = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "dlib", eyes=False, scores=True)
     assert [f for f, _, p in dlib.restricted(0, 2).frames if p is not None] == sorted(dlib.scores.by_frame) == [0, 1, 2]
 
 
