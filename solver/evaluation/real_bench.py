@@ -39,8 +39,9 @@ UNSHOWABLE = ("eyeLook", "tongueOut")
 def take_channels(names: list[str]) -> tuple[str, ...]:
     """Every blendshape channel of a take (ARKit, e.g. Live Link's PascalCase ``MouthSmileLeft``)
     but the :data:`UNSHOWABLE` ones: the truth of ``bench_real.py --truth full``, where a smile
-    comes with the companions the performer really made (at alex_rom_4's smile peak, mouthSmile
-    0.83 with mouthUpperUp 0.6, mouthStretch 0.54, mouthLowerDown 0.5, mouthShrugUpper 0.46).
+    comes with the companions the performer really made (at alex_rom_4's smile peak, row 1115:
+    mouthSmile 0.83 with mouthUpperUp 0.6, mouthStretch 0.54, mouthLowerDown 0.5,
+    mouthShrugUpper 0.46).
 
     >>> take_channels(["EyeBlinkLeft", "EyeLookInLeft", "MouthSmileLeft", "TongueOut"])
     ('EyeBlinkLeft', 'MouthSmileLeft')

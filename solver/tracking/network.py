@@ -2,22 +2,24 @@
 barely see.
 
 MediaPipe's FaceLandmarker scores 51 ARKit blendshapes per frame (all but tongueOut) with a small
-network (:mod:`solver.landmarks.scores`). It reads a crying face as a smile of 0.87 and barely
-moves the brows (``benchmarks/bench_real.py``'s peer row: brows 0.22 of the truth), so it is not
-the answer; but for the shapes whose motion the 68 points hardly show — puffed cheeks, rolled or
-pressed lips, a shrug, a jaw pushed forward — it looks at the whole face where the fit can only
-guess from a few points and the prior. :func:`network_targets` turns a take's scores into per-frame
-targets for those shapes (:data:`QUIET_SHAPES`), measured from the take's own level, and the
-tracker adds them to the fit as :class:`~solver.tracking.lids.MeasuredTerm` with
-``settings.network_weight``.
+network (:mod:`solver.landmarks.scores`). It reads a crying face as a smile of 0.87 (issue 16's
+held-out clip) and barely moves the brows (``benchmarks/bench_real.py``'s peer row: brows 0.22 of
+the truth), so it is not the answer; but for the shapes whose motion the 68 points hardly show —
+puffed cheeks, rolled or pressed lips, a shrug, a jaw pushed forward — it looks at the whole face
+where the fit can only guess from a few points and the prior. :func:`network_targets` turns a
+take's scores into per-frame targets for those shapes (:data:`QUIET_SHAPES`), measured from the
+take's own level, and the tracker adds them to the fit as
+:class:`~solver.tracking.lids.MeasuredTerm` with ``settings.network_weight``.
 
 Why the take's median is the zero: the network reads a resting face as more than 0 for some of
-these shapes (a closed mouth as mouthPress and mouthShrug; on bench_real's james a neutral frame
-reads up to 0.2), and the performer's rest is what the calibrated fit calls 0. A take rarely
-holds one of these shapes for more than half its frames, so the median is its rest level. A
-one-off sweep on ``bench_real.py``'s MediaPipe tracks (weight 200, with mouthPucker and
-mouthFunnel in the set and the term in the rest trials then): with the scores raw the neutral bias rose 0.042 → 0.048, measured
-from their 5th percentile 0.048, from the median 0.043, while the 3D error fell 0.105 → 0.097 cm.
+these shapes, and the performer's rest is what the calibrated fit calls 0. On bench_real's true-
+neutral frames it reads mouthPress at 0.09–0.31 on average (up to 0.40 on breakingbad) and
+james_turned's mouthShrugLower at 0.30 (a one-off read of the peer scores). A take rarely holds one
+of these shapes for more than half its frames, so the median is its rest level. A one-off sweep on
+``bench_real.py``'s MediaPipe tracks (weight 200, with mouthPucker and mouthFunnel in the set and
+the term in the rest trials then): with the scores raw the neutral bias rose 0.042 → 0.048,
+measured from their 5th percentile 0.048, from the median 0.043, while the 3D error fell 0.105 →
+0.097 cm.
 
 ``python benchmarks/bench_real.py``, all faces, without → with this term (weight 200):
 MediaPipe neutral 0.042 → 0.044, blink 0.82 → 0.94 (breakingbad's 3/4 view 0.23 → 0.57, whose
@@ -52,9 +54,10 @@ QUIET_SHAPES = ("cheekPuff", "mouthRollLower", "mouthRollUpper", "mouthPressLeft
 
 #: The network's blink scores also join the fit, each eye measured from the take's median (open)
 #: to its 99th percentile (the take's fullest blinks), with this × ``network_weight``: its raw
-#: blink peaks are person-dependent (0.34–0.66 on ``bench_real.py``'s faces, whose eyes the
-#: truth shuts fully, with james's open eyes at 0.27–0.39), so only the take's own range says
-#: what shut is, as :func:`solver.tracking.lids.closed_levels` does for the landmarks.
+#: blink peaks are person-dependent (99th percentiles 0.34–0.66 on ``bench_real.py``'s faces,
+#: whose eyes the truth shuts fully, with james's medians, open, at 0.27–0.39; a one-off read of
+#: the peer scores), so only the take's own range says what shut is, as
+#: :func:`solver.tracking.lids.closed_levels` does for the landmarks.
 BLINK_SHAPES = ("eyeBlinkLeft", "eyeBlinkRight")
 BLINK_SCALE = 5.0
 #: An eye whose 99th percentile is less than this above its median has no blink the network
