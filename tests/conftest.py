@@ -19,6 +19,17 @@ def shared_path(*parts: str) -> Path:
     return path
 
 
+def has_task_model() -> bool:
+    """True when MediaPipe's ``face_landmarker.task`` (its blendshape scores) can be found."""
+    from solver.landmarks.mediapipe_source import find_task_model
+
+    try:
+        find_task_model()
+    except Exception:  # noqa: BLE001 - any reason: no scores
+        return False
+    return True
+
+
 @pytest.fixture(scope="session")
 def ict_rig():
     """The ICT-FaceKit rig with its 68 landmark vertices (parsed once, then cached)."""

@@ -12,6 +12,7 @@ pytest.importorskip("skimage")
 pytest.importorskip("dlib")
 
 from tests.addon.test_addon_helpers import addon, SHAPES  # noqa: E402,F401 (addon: autouse fixture)
+from tests.conftest import has_task_model  # noqa: E402
 
 from facecap_addon import keyframes, rig_io, scene_io  # noqa: E402
 
@@ -65,6 +66,9 @@ def test_detect_train_aam_redetect_solve(face_video, tmp_path):
     err = np.linalg.norm(pts - truth, axis=2)
     assert np.nanmedian(err) < 4.0, np.nanmedian(err)
     np.testing.assert_allclose(list(clip["facecap_times"]), times, atol=1e-6)
+    if has_task_model():    # MediaPipe's blendshape scores of every tracked frame, kept for the solve
+        found = ~np.isnan(pts).any(axis=(1, 2))
+        assert sorted(scene_io.network_scores(clip).by_frame) == np.flatnonzero(found).tolist()
 
     # the user corrects a marker with Blender's tools; the AAM trains on the corrected tracks
     track = scene_io.landmark_tracks(clip)[30]

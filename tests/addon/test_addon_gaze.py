@@ -104,20 +104,27 @@ def test_a_solve_with_gaze_keys_the_live_link_eye_channels(scene):
     np.testing.assert_allclose(take.channels["RightEyePitch"], GAZE[:, 0, 1])
 
 
-def test_iris_tracks_round_trip_and_feed_the_clip_take(tmp_path):
+def _tracked_clip(tmp_path, T: int):
+    """(scene, clip): a new scene with a T-frame video clip whose landmark tracks are filled."""
     from tests.addon.test_addon_helpers import make_landmarks, make_video
 
+    from facecap_addon import scene_io
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert bpy.ops.facecap.load_video(filepath=str(make_video(tmp_path / "t.mp4", T))) == {"FINISHED"}
+    scene = bpy.context.scene
+    _w, pts, _cam = make_landmarks(make_rig(), T)
+    scene_io.write_landmark_tracks(scene.facecap.clip, np.arange(T), pts)
+    return scene, scene.facecap.clip
+
+
+def test_iris_tracks_round_trip_and_feed_the_clip_take(tmp_path):
     from facecap_addon import scene_io
     from facecap_addon.operators.common import checked_reader
     from facecap_addon.operators.solve import take_for_clip
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
     T = 6
-    assert bpy.ops.facecap.load_video(filepath=str(make_video(tmp_path / "t.mp4", T))) == {"FINISHED"}
-    scene = bpy.context.scene
-    clip = scene.facecap.clip
-    _w, pts, _cam = make_landmarks(make_rig(), T)
-    scene_io.write_landmark_tracks(clip, np.arange(T), pts)
+    scene, clip = _tracked_clip(tmp_path, T)
     assert scene_io.read_iris_tracks(clip, T) is None           # a clip tracked before gaze: none
     eyes = np.full((T, 2, 3), np.nan)
     eyes[:, 0] = np.c_[40 + np.arange(T), 50.5 + np.zeros(T), np.full(T, 0.8)]
@@ -138,22 +145,16 @@ def test_iris_tracks_round_trip_and_feed_the_clip_take(tmp_path):
 
 
 def test_network_scores_kept_with_the_clip_feed_the_clip_take(tmp_path):
-    """Detect Landmarks keeps MediaPipe's blendshape scores with the clip; a solve from the clip's
-    tracks reads them back (they survive a save and reload), and an edited property is not trusted."""
-    from tests.addon.test_addon_helpers import make_landmarks, make_video
-
+    """The blendshape scores Detect Landmarks keeps with the clip (scene_io.store_network_scores)
+    survive a save and reload and feed a solve from the clip's tracks; an edited property is not
+    trusted."""
     from facecap_addon import scene_io
     from facecap_addon.operators.common import checked_reader
     from facecap_addon.operators.solve import take_for_clip
     from solver.landmarks.scores import TakeScores
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
     T = 6
-    assert bpy.ops.facecap.load_video(filepath=str(make_video(tmp_path / "t.mp4", T))) == {"FINISHED"}
-    scene = bpy.context.scene
-    clip = scene.facecap.clip
-    _w, pts, _cam = make_landmarks(make_rig(), T)
-    scene_io.write_landmark_tracks(clip, np.arange(T), pts)
+    scene, clip = _tracked_clip(tmp_path, T)
     assert scene_io.network_scores(clip) is None
     scores = TakeScores()
     for f in (0, 2, 5):

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.conftest import shared_path
+from tests.conftest import has_task_model, shared_path
 from solver.cli import main
 from solver.commands.landmarks_cmd import ProgressLine
 from solver.evaluation.figures import contact_sheet, face_tile
@@ -40,16 +40,6 @@ def video_runs(tmp_path_factory):
 
 
 @pytest.mark.slow
-def _has_task_model() -> bool:
-    from solver.landmarks.mediapipe_source import find_task_model
-
-    try:
-        find_task_model()
-    except Exception:  # noqa: BLE001 - no model: no scores
-        return False
-    return True
-
-
 def test_video_summary_and_columns(video_runs):
     code, stdout, out = video_runs["smooth"]
     assert code == 0
@@ -58,7 +48,7 @@ def test_video_summary_and_columns(video_runs):
     assert lines[0] == "# width=640 height=360"
     assert lines[1] == "# smoothed=kalman"   # 'solve' does not smooth it again
     track = read_landmarks(out)
-    if _has_task_model():       # MediaPipe's own blendshape scores come along (the solve's evidence)
+    if has_task_model():       # MediaPipe's own blendshape scores come along (the solve's evidence)
         assert lines[2].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS + [f"score_{n}" for n in MEDIAPIPE_SCORE_NAMES]
         assert sorted(track.scores.by_frame) == list(range(72))
     else:

@@ -17,7 +17,7 @@ from solver.settings import CaptureSettings
 from solver.take import TakeSource
 from solver.tracking.network import QUIET_SHAPES, network_targets
 from solver.tracking.pose import project
-from tests.conftest import shared_path
+from tests.conftest import has_task_model, shared_path
 from tests.solver.synthetic_eyes import FRONTAL, face_landmarks
 
 CAMERA = Camera.guess(640, 480)
@@ -117,10 +117,8 @@ def test_the_networks_puff_joins_the_fit_and_the_rest_stays_at_rest():
 @pytest.mark.slow
 @pytest.mark.skipif(not mb._package_dirs("mediapipe"), reason="mediapipe not installed")
 def test_a_mediapipe_video_take_collects_the_networks_scores():
-    try:
-        mb.find_task_model()
-    except Exception as exc:  # noqa: BLE001 - the Tasks model ships with the extension, not always here
-        pytest.skip(f"no face_landmarker.task: {exc}")
+    if not has_task_model():     # it ships with the extension, not always here
+        pytest.skip("no face_landmarker.task")
     take = TakeSource.from_video(shared_path("videos", "single_face.mp4"), "mediapipe", eyes=False, scores=True)
     frames = [f for f, _, p in take.restricted(0, 5).frames if p is not None]
     scores = take.scores
