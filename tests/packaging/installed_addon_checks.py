@@ -112,7 +112,10 @@ def step_workflow(ctx: dict) -> dict:
     curves = keyframes.read_shape_key_curves(action, key)
     values = np.array([v for _f, v in curves.values()])
     detected = sum(t.name.startswith("FaceCap.") for t in s.clip.tracking.tracks)
+    scene_io = import_module(ctx["module"] + ".scene_io")
+    scores = scene_io.network_scores(s.clip)      # MediaPipe's blendshape scores, from the bundled model
     out = {"detector": s.detector, "tracks": detected, "prior": s.prior_summary,
+           "score_frames": 0 if scores is None else len(scores),
            "status": s.status, "action": action.name, "n_curves": len(curves),
            "keys_per_curve": sorted({len(f) for f, _v in curves.values()}),
            "values_finite": bool(np.isfinite(values).all()), "max_value": float(values.max()),

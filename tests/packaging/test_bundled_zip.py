@@ -140,6 +140,7 @@ def test_whole_workflow_through_the_operators_in_a_stock_blender(linux_zip, tmp_
     assert not any(report["isolation"].values()), report["isolation"]
     w = report["workflow"]
     assert w["detector"] == "mediapipe" and w["tracks"] == 68
+    assert w["score_frames"] == 72, w                            # the bundled model scores every frame
     assert "frames" in w["prior"] and "without a prior" not in w["status"], w
     assert w["action"] == "single_face" and w["n_curves"] == 53
     assert w["keys_per_curve"] == [72]                            # every frame of the 72-frame video
