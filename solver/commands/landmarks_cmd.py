@@ -174,7 +174,7 @@ def _frame_scores(source, image, names: list[str]) -> np.ndarray | None:
 def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, wanted, ext) -> int:
     """Detect every frame into the plan's staged files (renamed into place when the plan ends)."""
     from ..landmarks.io import LandmarkCsvWriter, LandmarkTrack, write_landmarks
-    from ..landmarks.scores import MEDIAPIPE_SCORE_NAMES
+    from ..landmarks.scores import MEDIAPIPE_SCORE_NAMES, scores_unavailable
 
     out = Path(args.out)
     tiles: list[np.ndarray] = []
@@ -182,6 +182,10 @@ def _detect(args, plan, target, overlay, reader, source, smoother, aam, total, w
     json_rows: list[tuple[int, float, np.ndarray | None]] = []
     eyes: dict[int, np.ndarray] | None = {} if args.iris else None
     score_names = list(MEDIAPIPE_SCORE_NAMES) if args.scores and ext == ".csv" else []
+    why_no_scores = scores_unavailable(getattr(source, "model_path", None)) if score_names else None
+    if why_no_scores:            # no score columns at all rather than empty ones
+        print(f"warning: {why_no_scores}; the file has no scores", file=sys.stderr)
+        score_names = []
     n = lost = 0
     t0 = time.perf_counter()
     csv_writer = (LandmarkCsvWriter(plan.staged(target), reader.width, reader.height,

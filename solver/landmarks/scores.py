@@ -16,7 +16,8 @@ import os
 import cv2
 import numpy as np
 
-from .mediapipe_source import TasksFaceLandmarker
+from ..errors import FacecapError
+from .mediapipe_source import TasksFaceLandmarker, _package_dirs, find_task_model
 
 
 #: MediaPipe FaceLandmarker's score names, in its order (``_neutral`` dropped): the landmark CSV's
@@ -32,6 +33,19 @@ MEDIAPIPE_SCORE_NAMES = (
     "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmileLeft",
     "mouthSmileRight", "mouthStretchLeft", "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
     "noseSneerLeft", "noseSneerRight")
+
+
+def scores_unavailable(model_path: str | os.PathLike | None = None) -> str | None:
+    """Why no landmark source can give blendshape scores here (no mediapipe, or no
+    ``face_landmarker.task``), or None. Checked before a landmark file's columns are written, so a
+    file never declares score columns it cannot fill."""
+    if not _package_dirs("mediapipe"):
+        return "MediaPipe's blendshape scores are not available: mediapipe is not installed"
+    try:
+        find_task_model(model_path)
+    except FacecapError as exc:
+        return f"MediaPipe's blendshape scores are not available: {exc}"
+    return None
 
 
 class TakeScores:

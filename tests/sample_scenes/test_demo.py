@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import shared_path
+from tests.conftest import has_task_model, shared_path
 from tests.pinned_values import check_pinned
 
 pytest.importorskip("bpy")
@@ -49,6 +49,12 @@ for clip in bpy.data.movieclips:
 print("JSON" + json.dumps(out))
 """
 
+
+
+def scores_key(key: str) -> str:
+    """The pinned key of a solve that reads MediaPipe's blendshape scores (the network term): an
+    install without their model (``face_landmarker.task``) solves without them, pinned apart."""
+    return key if has_task_model() else key + "_no_scores"
 
 def run_demo(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "sample_scenes.demo", *map(str, args)],
@@ -110,7 +116,7 @@ def test_demo_runs_the_whole_job_on_the_embedded_default(tmp_path):
     true = np.column_stack([truth.weights[:, truth.names.index(k)] for k in names])
     mae = np.abs(baked - true).mean()
     assert mae < 0.12, mae
-    check_pinned("demo_sample_30_baked", baked, atol=1e-6)    # float32 keys
+    check_pinned(scores_key("demo_sample_30_baked"), baked, atol=1e-6)    # float32 keys
     assert "solved vs true weights: mean abs error" in proc.stdout
 
 
@@ -136,5 +142,5 @@ def test_demo_on_ict_facekit_and_the_real_video(tmp_path):
     assert len(curves) == 53
     assert all(len(co) == 72 for co in curves.values())   # every frame of the 72-frame video
     smile = curves["mouthSmile_L"][:, 1]
-    check_pinned("demo_ict_baked", np.column_stack([curves[k][:, 1] for k in sorted(curves)]), atol=1e-6)
+    check_pinned(scores_key("demo_ict_baked"), np.column_stack([curves[k][:, 1] for k in sorted(curves)]), atol=1e-6)
     assert smile.max() > 0.2                               # the performer smiles in this take

@@ -67,6 +67,20 @@ def test_video_summary_and_columns(video_runs):
 
 
 @pytest.mark.slow
+def test_no_score_columns_without_the_model(tmp_path, capsys, monkeypatch):
+    """Without MediaPipe's face_landmarker.task the file has no score columns (not empty ones), and
+    the warning says so; the landmarks come on (the legacy Face Mesh, or dlib, needs no such file)."""
+    video = shared_path("videos", "single_face.mp4")
+    monkeypatch.setenv("FACECAP_MEDIAPIPE_MODEL", str(tmp_path / "missing.task"))
+    out = tmp_path / "lm.csv"
+    code, _, err = run_cli(capsys, "--video", video, "--out", out, "--detector", "dlib", "--max-frames", 3)
+    assert code == 0
+    assert "blendshape scores are not available" in err and "missing.task" in err and "no scores" in err
+    assert out.read_text().splitlines()[1].split(",") == SOLVER_COLUMNS + IRIS_COLUMNS
+    assert read_landmarks(out).scores is None
+
+
+@pytest.mark.slow
 def test_smoothing_reduces_jitter(video_runs):
     smooth = read_landmarks(video_runs["smooth"][2]).points
     raw = read_landmarks(video_runs["raw"][2]).points
