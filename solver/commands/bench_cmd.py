@@ -20,7 +20,8 @@ KDE prior ``λ/P(α)`` with λ tuned on the training takes (prior trained on one
 scored on the other); (d) facecap's default (:data:`solver.prior.terms.FACECAP_DEFAULT`, one fixed
 setting). The tuning of (b) and (c) runs on 120-frame excerpts of the training takes only, per
 noise level, to give the baselines their best chance; (d) is never tuned per noise level or on
-the test take. (c) uses the paper's isotropic kernel (one σ); its λ is printed relative to the
+the test take. (c) uses the paper's isotropic kernel (one σ), not widened (``tau=0``: the rig is
+the performer's own, as in the paper); its λ is printed relative to the
 median training density (``λr``: λ/P at a typical training frame).
 
 Metrics (:mod:`solver.evaluation.metrics`; all in the rig's model space, so independent of the estimated pose):
@@ -336,14 +337,14 @@ def run(args) -> int:
         if args.paper_lambda is not None:
             lam_paper = args.paper_lambda
         else:
-            lam_paper = tune("paper", lambda v, ctx: make_prior(cv_kdes[ctx], "paper", v), PAPER_GRID,
+            lam_paper = tune("paper", lambda v, ctx: make_prior(cv_kdes[ctx], "paper", v, tau=0.0), PAPER_GRID,
                              tuning, rig, camera, regions, verbose=args.verbose)
         rows = [
             evaluate("(a) no prior", rig, camera, test_scene, noisy, None, regions),
             evaluate(f"(b) ridge λ={lam_ridge:g}", rig, camera, test_scene, noisy,
                      make_prior(kde, "ridge", lam_ridge), regions),
             evaluate(f"(c) paper KDE λ/P λr={lam_paper:g}", rig, camera, test_scene, noisy,
-                     make_prior(paper_kde, "paper", lam_paper), regions),
+                     make_prior(paper_kde, "paper", lam_paper, tau=0.0), regions),
             evaluate("(d) facecap default", rig, camera, test_scene, noisy, make_prior(kde), regions),
         ]
         for extra in args.extra or []:

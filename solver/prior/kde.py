@@ -353,6 +353,21 @@ class KDEPrior:
         out.n_clusters_, out.bandwidths_ = dict(self.n_clusters_), dict(self.bandwidths_)
         return out
 
+    def inflated(self, tau: float) -> "KDEPrior":
+        """The same density with every kernel widened to ``H + τ²·I`` (a new performer's unknown
+        resting offset; see :class:`~solver.prior.terms.GaussianPrior`); ``self`` when τ ≤ 0.
+
+        ``log_density_median_`` is re-estimated at the cluster means (the training frames are not
+        kept): per region, the median log density of its means, summed over the regions.
+        """
+        if tau <= 0:
+            return self
+        out = self.reordered(list(self.shape_names_))
+        out.region_models_ = {r: m.inflated(tau) for r, m in self.region_models_.items()}
+        out.log_density_median_ = float(sum(np.median(m.log_density(m.means))
+                                            for m in out.region_models_.values()))
+        return out
+
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:
         """Write the trained prior as ``.npz`` (atomically), with the shape names it was trained for."""

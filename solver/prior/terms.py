@@ -88,11 +88,7 @@ class NegLogKDEPrior:
     def __init__(self, kde: KDEPrior, lam: float, tau: float = 0.0) -> None:
         self.lam = float(lam)
         self.tau = float(tau)
-        if self.tau > 0:
-            wide = kde.reordered(list(kde.shape_names_))
-            wide.region_models_ = {r: m.inflated(self.tau) for r, m in kde.region_models_.items()}
-            kde = wide
-        self.kde = kde
+        self.kde = kde.inflated(self.tau)
         self._hess = self.lam * kde.precision_matrix()
 
     def value_grad_hess(self, alpha: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -112,6 +108,13 @@ class PaperKDEPrior:
     ``H⁻¹``). Because ``P`` of a d-dimensional KDE is huge near the data (``log P`` ≈ 50–160 for the
     53 ICT shapes), useful λ are huge too; ``make_prior(kde, "paper", lam)`` takes λ relative to the density
     of typical training frames (:func:`paper_log_lambda`).
+
+    Used as the paper does, with a prior trained on the performer, the KDE's own kernels fit. For a
+    new performer (``make_prior(kde, "paper")``: the solve's ``--prior-method paper``) they are
+    widened by :data:`PAPER_TAU`: with the bundled prior the neutral face itself lies at
+    ``log P = −822`` against the training frames' median of 134 (the exponent 956 is far beyond the
+    clip), so λ/P is flat there and every weight stays at 0; widened, ``log P(0) = 47`` and the
+    solved frames of ``single_face.mp4`` span 36–48 (a one-off probe).
     """
 
     def __init__(self, kde: KDEPrior, lam: float | None = None, log_lam: float | None = None) -> None:
@@ -142,6 +145,13 @@ def paper_log_lambda(kde: KDEPrior, weights: np.ndarray, relative: float) -> flo
     """log λ for :class:`PaperKDEPrior` such that ``λ/P = relative`` at the median density of ``weights``."""
     return float(math.log(relative) + np.median(kde.log_density(np.asarray(weights, dtype=np.float64))))
 
+
+#: Kernel widening τ (std, weight units) of the paper's prior for a new performer (:class:`PaperKDEPrior`):
+#: the unknown resting offset facecap's default prior also allows (:data:`FACECAP_DEFAULT`'s τ). On
+#: ``benchmarks/bench_real.py``'s faces (MediaPipe, one-off runs of ``--prior-method paper``) it
+#: takes the 3D error from all-zero weights to 0.127 cm (τ 0.05 / 0.2: 0.132 / 0.123; the default
+#: prior: 0.103).
+PAPER_TAU = 0.1
 
 #: :meth:`GaussianPrior.at_rest`: λ of the prior at a calibrated rest, as a fraction of λ.
 AT_REST_LAMBDA_SCALE = 0.5
@@ -295,7 +305,8 @@ def make_prior(kde: KDEPrior, method: str | None = None, lam: float | None = Non
     ``"facecap"`` (or ``None``) is facecap's default (see :data:`FACECAP_DEFAULT`, chosen by the
     closed-loop benchmark); ``lam`` overrides the method's λ (for ``"paper"`` it is relative: the
     energy λ/P equals ``lam`` at the median training frame), ``temporal`` adds
-    :class:`TemporalPrior` with that weight, ``tau`` inflates the Gaussian/KDE covariance.
+    :class:`TemporalPrior` with that weight, ``tau`` inflates the Gaussian/KDE covariance (for
+    ``"paper"`` by :data:`PAPER_TAU` unless given; 0: the paper's own, performer-trained kernels).
 
     Parameters
     ----------
@@ -325,7 +336,8 @@ def make_prior(kde: KDEPrior, method: str | None = None, lam: float | None = Non
     if method == "paper":  # λ is relative to the median training density (see paper_log_lambda)
         if not lam > 0:
             raise FacecapError("the paper's prior needs --lambda > 0")
-        term = PaperKDEPrior(kde, log_lam=math.log(lam) + kde.log_density_median_)
+        wide = kde.inflated(PAPER_TAU if tau is None else tau)
+        term = PaperKDEPrior(wide, log_lam=math.log(lam) + wide.log_density_median_)
     elif method == "neglog":
         term = NegLogKDEPrior(kde, lam, 0.0 if tau is None else tau)
     elif method == "gaussian":

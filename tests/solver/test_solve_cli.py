@@ -203,6 +203,25 @@ def test_solve_video_with_dlib(tmp_path, capsys):
     assert take.weights[:, jaw].max() > 0.05  # the man talks
 
 
+@pytest.mark.slow
+def test_the_papers_prior_solves_a_real_clip(tmp_path, capsys):
+    """``--prior-method paper`` with the bundled prior on a new performer: the smile and the blink
+    of single_face.mp4 (benchmarks/labels/single_face.json), the resting face near 0. Unwidened
+    (PAPER_TAU), λ/P was flat at the neutral face and every weight stayed 0."""
+    from tests.conftest import shared_path
+
+    video = shared_path("videos", "single_face.mp4")
+    rig = shared_path("rigs", "ict_facekit")
+    assert main(["solve", "--rig", str(rig), "--landmark-vertices", str(rig / "vertex_indices.json"),
+                 "--video", str(video), "--prior-method", "paper", "--no-quality",
+                 "--out", str(tmp_path / "w.csv")]) == 0
+    take = read_livelink_csv(tmp_path / "w.csv")
+    both = lambda base: take.weights[:, [take.names.index(f"{base}_{s}") for s in "LR"]].mean(1)  # noqa: E731
+    assert both("mouthSmile")[24:67].mean() >= 0.4            # the big smile
+    assert both("eyeBlink")[26:29].max() >= 0.6               # the blink inside it
+    assert take.weights[:16].mean() <= 0.1                     # rest is rest
+
+
 def test_solve_writes_a_true_live_link_face_csv(setup):
     """--format llf: the app's 63 columns in its order; the rig's shapes mapped to ARKit names,
     lost frames holding the last solved values (the app never writes an empty cell)."""

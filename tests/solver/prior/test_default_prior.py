@@ -80,3 +80,18 @@ def test_tool_regenerates_the_bundled_file(tmp_path):
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])
+
+def test_papers_prior_is_not_flat_at_a_new_performers_rest():
+    """The paper's λ/P(α) on the bundled prior: with its own kernels the neutral face lies so far
+    out (log P ≈ −800 against a training median of ≈ 130) that the clipped energy is flat there and
+    a fit never leaves it; widened by PAPER_TAU it pulls, finitely, toward the training frames."""
+    from solver.prior.terms import PAPER_TAU, PaperKDEPrior
+
+    kde = load_default_kde()
+    zero = np.zeros(len(kde.shape_names_))
+    narrow = make_prior(kde, "paper", tau=0.0)
+    assert isinstance(narrow, PaperKDEPrior) and not narrow.value_grad_hess(zero)[1].any()
+    wide = make_prior(kde, "paper")
+    E, g, H = wide.value_grad_hess(zero)
+    assert PAPER_TAU > 0 and np.isfinite(E) and E < 1e6 and np.abs(g).max() > 0 and np.isfinite(H).all()
+    assert kde.inflated(PAPER_TAU).log_density(zero) > kde.log_density(zero) + 500
