@@ -105,6 +105,7 @@ class MediaPipeSource(LandmarkSource):
         self.last_raw_: np.ndarray | None = None   # the last frame's 478 points (its iris centres)
         self.counts = {"lost": 0}
         self._mesh_scores = None                 # the Tasks landmarker's scores of the face it found
+        self._fallback_crop = None               # the crop the fallback found this frame's face on
 
     @property
     def W_(self) -> np.ndarray:
@@ -143,8 +144,10 @@ class MediaPipeSource(LandmarkSource):
         if image is None:
             raise FacecapError("the mediapipe landmark source needs the frame image")
         pts = self.raw_points(image)
+        self._fallback_crop = None
         if pts is None and self.fallback:
             pts = self._fallback_points(image, index)
+            self._fallback_crop = None if pts is None else self._fallback.last_crop_
         else:
             self._crop_hint = None
         self.last_raw_ = pts
@@ -176,13 +179,18 @@ class MediaPipeSource(LandmarkSource):
         """MediaPipe FaceLandmarker's 51 ARKit scores for ``image`` (:mod:`solver.landmarks.scores`).
 
         On the Tasks API (mediapipe ≥ 0.10.30) they come with the landmarks of the frame just
-        processed. On the legacy Face Mesh (0.10.21), and for a face found by the fallback, a
-        :class:`~solver.landmarks.scores.FrameScorer` runs for them (a second pass). Without its
-        model file there are none, and ``scores_error_`` says why."""
+        processed. On the legacy Face Mesh (0.10.21) a :class:`~solver.landmarks.scores.FrameScorer`
+        runs for them (a second pass). A face the fallback found (:mod:`solver.landmarks.fallback`)
+        is scored on the crop it was found on, where it is large enough to be found again. Without
+        the model file there are none, and ``scores_error_`` says why."""
         if image is None:
             return None
         if self._mesh_scores is not None:
             return self._mesh_scores
+        crop = self._fallback_crop
+        if crop is not None:          # found on a crop: the face may be too small in the whole frame
+            found = self._fallback.last_crop_scores_
+            return found if found is not None else self._scores_from_frame(crop, crop=True)
         return self._scores_from_frame(image)
 
     def reset(self) -> None:

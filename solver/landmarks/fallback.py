@@ -114,6 +114,9 @@ class FaceBoxFallback:
         for attempt in (crop, _equalised(crop)):     # as it is, then with local contrast stretched
             pts = self._mesh_points(attempt)
             if pts is not None:
+                self.last_crop_ = attempt
+                found = getattr(self._mesh, "last_scores_", None)
+                self.last_crop_scores_ = found[0] if found else None
                 # cv2.resize maps pixel centres: crop pixel u ↔ frame x0 + (u + 0.5)/s − 0.5
                 return (pts + 0.5) / s - 0.5 + np.array([x0, y0])
         return None
@@ -131,7 +134,13 @@ class FaceBoxFallback:
     def find(self, image: np.ndarray, index: int = 0, static: bool = False,
              hint: np.ndarray | None = None) -> np.ndarray | None:
         """478 points of a face MediaPipe missed on the whole frame, or None. ``hint``: the box of the
-        face on the previous frame (tried first, before any detector runs)."""
+        face on the previous frame (tried first, before any detector runs).
+
+        When found, ``last_crop_`` is the crop (BGR) the face was found on and ``last_crop_scores_``
+        the Tasks landmarker's blendshape scores of it (None on the legacy Face Mesh): the frame's
+        scores come from the crop, where the face is large enough to be found."""
+        self.last_crop_: np.ndarray | None = None
+        self.last_crop_scores_ = None
         if hint is not None:
             pts = self.points_in_box(image, hint)
             if pts is not None:

@@ -88,10 +88,11 @@ class FrameScorer:
     face), loaded on first use: a landmark source's scores when its landmarks do not come with
     them (dlib; MediaPipe's legacy Face Mesh). About as costly as MediaPipe's landmarks (17 ms a
     frame on one core, 640×480, in a one-off timing). Without the model file it gives None, and
-    ``error_`` says why."""
+    ``error_`` says why. ``static``: every image on its own (crops, stills; no tracking between calls)."""
 
-    def __init__(self, model_path: str | os.PathLike | None = None) -> None:
+    def __init__(self, model_path: str | os.PathLike | None = None, static: bool = False) -> None:
         self.model_path = model_path
+        self.static = static
         self.error_: str | None = None
         self._landmarker: TasksFaceLandmarker | None = None
 
@@ -101,7 +102,7 @@ class FrameScorer:
             return None
         if self._landmarker is None and self.error_ is None:
             try:
-                self._landmarker = TasksFaceLandmarker(False, 1, 0.5, 0.5, model_path=self.model_path)
+                self._landmarker = TasksFaceLandmarker(self.static, 1, 0.5, 0.5, model_path=self.model_path)
             except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
                 self.error_ = f"MediaPipe's blendshape scores are not available: {exc}"
         if self._landmarker is None:

@@ -82,28 +82,36 @@ class LandmarkSource:
     #: Why :meth:`scores` gives none (e.g. MediaPipe's model is missing), or None.
     scores_error_: str | None = None
     _scorer = None
+    _crop_scorer = None
 
     def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
         """MediaPipe's blendshape scores ``(ARKit names, values)`` for the frame just processed
         (:mod:`solver.landmarks.scores`); None: this source gives none (the default)."""
         return None
 
-    def _scores_from_frame(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
+    def _scores_from_frame(self, image: np.ndarray | None, crop: bool = False
+                           ) -> tuple[list[str], np.ndarray] | None:
         """:meth:`scores` by a :class:`~solver.landmarks.scores.FrameScorer` pass over the frame
         (loaded on first use, closed by :meth:`_close_scorer`), for sources whose landmarks do not
-        come with scores."""
-        if self._scorer is None:
-            from .scores import FrameScorer
+        come with scores. ``crop``: the image is a crop around the face, scored as a still image by a
+        scorer of its own (the frames' scorer tracks the face from frame to frame)."""
+        from .scores import FrameScorer
 
-            self._scorer = FrameScorer(getattr(self, "model_path", None))
-        found = self._scorer(image)
-        self.scores_error_ = self._scorer.error_
+        name = "_crop_scorer" if crop else "_scorer"
+        scorer = getattr(self, name)
+        if scorer is None:
+            scorer = FrameScorer(getattr(self, "model_path", None), static=crop)
+            setattr(self, name, scorer)
+        found = scorer(image)
+        self.scores_error_ = scorer.error_
         return found
 
     def _close_scorer(self) -> None:
-        if self._scorer is not None:
-            self._scorer.close()
-            self._scorer = None
+        for name in ("_scorer", "_crop_scorer"):
+            scorer = getattr(self, name)
+            if scorer is not None:
+                scorer.close()
+                setattr(self, name, None)
 
     def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
         """Iris / pupil centres (2, 3) ``x, y, confidence`` of the frame just processed

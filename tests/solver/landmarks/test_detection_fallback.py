@@ -54,6 +54,28 @@ def test_mediapipe_alone_fails_and_the_fallback_finds_the_face(small_face):
     assert err < 0.05, err
 
 
+def test_a_face_the_fallback_found_is_scored_on_its_crop(small_face):
+    """The blendshape scores of a face only the fallback finds come from the crop it was found on
+    (the whole-frame scorer misses that face as MediaPipe's landmarks did), and agree with the
+    scores of the same face shown large."""
+    from tests.conftest import has_task_model
+
+    if not has_task_model():
+        pytest.skip("MediaPipe's face_landmarker.task (the blendshape scores' model) is not installed")
+    flat, big = small_face
+    src = _mediapipe()
+    try:
+        assert src.process(flat) is not None and src._fallback_crop is not None
+        found = src.scores(flat)
+        assert src.process(big) is not None and src._fallback_crop is None
+        reference = src.scores(big)
+    finally:
+        src.close()
+    assert found is not None, src.scores_error_
+    assert found[0] == reference[0]
+    assert np.corrcoef(found[1], reference[1])[0, 1] > 0.8
+
+
 class _StubMesh:
     """A mesh that sees a face only on small images (crops), like MediaPipe on a small face."""
 
