@@ -134,8 +134,8 @@ class MediaPipeSource(LandmarkSource):
             return None
         boxes = np.array([[f[:, 0].min(), f[:, 1].min(), f[:, 0].max(), f[:, 1].max()] for f in faces])
         chosen = choose_face(boxes, self.last_box_)
-        found = getattr(self._mesh, "last_scores_", None)
-        self._mesh_scores = found[chosen] if found and len(found) == len(faces) else None
+        found = self._mesh.last_scores_
+        self._mesh_scores = found[chosen] if len(found) == len(faces) else None
         pts = faces[chosen]
         self.last_box_ = np.array([pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()])
         return pts

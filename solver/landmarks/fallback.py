@@ -115,7 +115,7 @@ class FaceBoxFallback:
             pts = self._mesh_points(attempt)
             if pts is not None:
                 self.last_crop_ = attempt
-                found = getattr(self._mesh, "last_scores_", None)
+                found = self._mesh.last_scores_
                 self.last_crop_scores_ = found[0] if found else None
                 # cv2.resize maps pixel centres: crop pixel u ↔ frame x0 + (u + 0.5)/s − 0.5
                 return (pts + 0.5) / s - 0.5 + np.array([x0, y0])

@@ -124,6 +124,9 @@ class LegacyFaceMesh:
     """mediapipe ≤ 0.10.21 ``solutions.face_mesh.FaceMesh`` (refine_landmarks: 478 points)."""
 
     api = "face_mesh"
+    #: Blendshape scores per face found: none, this API has no blendshape output
+    #: (:class:`TasksFaceLandmarker`'s are filled by :meth:`TasksFaceLandmarker.detect`).
+    last_scores_: list = []
 
     def __init__(self, static: bool, max_faces: int, min_detection_confidence: float,
                  min_tracking_confidence: float) -> None:

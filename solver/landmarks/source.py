@@ -81,8 +81,7 @@ class LandmarkSource:
 
     #: Why :meth:`scores` gives none (e.g. MediaPipe's model is missing), or None.
     scores_error_: str | None = None
-    _scorer = None
-    _crop_scorer = None
+    _scorers: dict | None = None      # still image? → its FrameScorer, made on first use
 
     def scores(self, image: np.ndarray | None) -> tuple[list[str], np.ndarray] | None:
         """MediaPipe's blendshape scores ``(ARKit names, values)`` for the frame just processed
@@ -97,21 +96,19 @@ class LandmarkSource:
         scorer of its own (the frames' scorer tracks the face from frame to frame)."""
         from .scores import FrameScorer
 
-        name = "_crop_scorer" if crop else "_scorer"
-        scorer = getattr(self, name)
+        if self._scorers is None:
+            self._scorers = {}
+        scorer = self._scorers.get(crop)
         if scorer is None:
-            scorer = FrameScorer(getattr(self, "model_path", None), static=crop)
-            setattr(self, name, scorer)
+            scorer = self._scorers[crop] = FrameScorer(getattr(self, "model_path", None), static=crop)
         found = scorer(image)
         self.scores_error_ = scorer.error_
         return found
 
     def _close_scorer(self) -> None:
-        for name in ("_scorer", "_crop_scorer"):
-            scorer = getattr(self, name)
-            if scorer is not None:
-                scorer.close()
-                setattr(self, name, None)
+        for scorer in (self._scorers or {}).values():
+            scorer.close()
+        self._scorers = None
 
     def eyes(self, image: np.ndarray | None, points: np.ndarray) -> np.ndarray:
         """Iris / pupil centres (2, 3) ``x, y, confidence`` of the frame just processed

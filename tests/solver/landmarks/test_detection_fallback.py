@@ -65,9 +65,9 @@ def test_a_face_the_fallback_found_is_scored_on_its_crop(small_face):
     flat, big = small_face
     src = _mediapipe()
     try:
-        assert src.process(flat) is not None and src._fallback_crop is not None
+        assert src.process(flat) is not None and src.stats().get("fallback") == 1
         found = src.scores(flat)
-        assert src.process(big) is not None and src._fallback_crop is None
+        assert src.process(big) is not None and src.stats().get("fallback") == 1   # found directly
         reference = src.scores(big)
     finally:
         src.close()
@@ -78,6 +78,8 @@ def test_a_face_the_fallback_found_is_scored_on_its_crop(small_face):
 
 class _StubMesh:
     """A mesh that sees a face only on small images (crops), like MediaPipe on a small face."""
+
+    last_scores_: list = []    # the legacy Face Mesh's: no blendshape output
 
     def __init__(self):
         self.calls = []

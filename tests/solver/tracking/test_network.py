@@ -177,4 +177,4 @@ def test_the_tasks_landmarkers_own_scores_come_with_its_face_without_a_second_pa
     assert src.process(image, 0) is not None
     names, values = src.scores(image)
     assert names == ["cheekPuff"] and values.tolist() == [0.7]
-    assert src._scorer is None and src.scores_error_ is None
+    assert not src._scorers and src.scores_error_ is None
