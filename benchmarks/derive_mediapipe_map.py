@@ -44,9 +44,9 @@ N_CANDIDATES = 8
 MIN_WEIGHT = 0.05
 #: The brows (iBUG 17–21: the performer's right, 22–26: left) are made of Face Mesh's own eyebrow
 #: points only (its FACEMESH_RIGHT_EYEBROW / FACEMESH_LEFT_EYEBROW): the nearest points otherwise
-#: include the midline (8, 9) and the forehead (69, 299), which rise with a raised brow by only
-#: 0.36–0.56 of it where the eyebrow points rise by 0.5–0.93 (a one-off probe on bench_real.py's
-#: astronaut and james clips), so the brow landmarks moved by half the brow.
+#: include the midline (8, 9) and the forehead (69, 299), which rise with a raised brow by 0.36–0.56
+#: and 0.19–0.29 of it, where the eyebrow points rise by 0.79–0.93 on bench_real.py's astronaut
+#: clip and 0.43–0.54 on james (a one-off probe), so the brow landmarks rose less than the brows.
 FEATURE_CANDIDATES = {
     **{k: (46, 52, 53, 55, 63, 65, 66, 70, 105, 107) for k in range(17, 22)},
     **{k: (276, 282, 283, 285, 293, 295, 296, 300, 334, 336) for k in range(22, 27)},

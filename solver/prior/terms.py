@@ -114,7 +114,7 @@ class PaperKDEPrior:
     widened by :data:`PAPER_TAU`: with the bundled prior the neutral face itself lies at
     ``log P = −822`` against the training frames' median of 134 (the exponent 956 is far beyond the
     clip), so λ/P is flat there and every weight stays at 0; widened, ``log P(0) = 47`` and the
-    solved frames of ``single_face.mp4`` span 36–48 (a one-off probe).
+    solved frames of ``single_face.mp4`` span 35–48 (a one-off probe).
     """
 
     def __init__(self, kde: KDEPrior, lam: float | None = None, log_lam: float | None = None) -> None:
@@ -149,8 +149,8 @@ def paper_log_lambda(kde: KDEPrior, weights: np.ndarray, relative: float) -> flo
 #: Kernel widening τ (std, weight units) of the paper's prior for a new performer (:class:`PaperKDEPrior`):
 #: the unknown resting offset facecap's default prior also allows (:data:`FACECAP_DEFAULT`'s τ). On
 #: ``benchmarks/bench_real.py``'s faces (MediaPipe, one-off runs of ``--prior-method paper``) it
-#: takes the 3D error from all-zero weights to 0.127 cm (τ 0.05 / 0.2: 0.132 / 0.123; the default
-#: prior: 0.103).
+#: takes the 3D error from all-zero weights to 0.127 cm (τ 0.05 / 0.2: 0.131 / 0.124; the default
+#: prior: 0.099).
 PAPER_TAU = 0.1
 
 #: :meth:`GaussianPrior.at_rest`: λ of the prior at a calibrated rest, as a fraction of λ.
