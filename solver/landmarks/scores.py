@@ -35,16 +35,20 @@ MEDIAPIPE_SCORE_NAMES = (
     "noseSneerLeft", "noseSneerRight")
 
 
+#: The start of every "no scores" message (the model file or mediapipe missing).
+UNAVAILABLE = "MediaPipe's blendshape scores are not available"
+
+
 def scores_unavailable(model_path: str | os.PathLike | None = None) -> str | None:
     """Why no landmark source can give blendshape scores here (no mediapipe, or no
     ``face_landmarker.task``), or None. Checked before a landmark file's columns are written, so a
     file never declares score columns it cannot fill."""
     if not _package_dirs("mediapipe"):
-        return "MediaPipe's blendshape scores are not available: mediapipe is not installed"
+        return f"{UNAVAILABLE}: mediapipe is not installed"
     try:
         find_task_model(model_path)
     except FacecapError as exc:
-        return f"MediaPipe's blendshape scores are not available: {exc}"
+        return f"{UNAVAILABLE}: {exc}"
     return None
 
 
@@ -104,7 +108,7 @@ class FrameScorer:
             try:
                 self._landmarker = TasksFaceLandmarker(self.static, 1, 0.5, 0.5, model_path=self.model_path)
             except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
-                self.error_ = f"MediaPipe's blendshape scores are not available: {exc}"
+                self.error_ = f"{UNAVAILABLE}: {exc}"
         if self._landmarker is None:
             return None
         self._landmarker.detect(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB))
