@@ -34,6 +34,22 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _client(address: str, scheduler: subprocess.Popen, log: Path, deadline_s: float = 180.0):
+    """A client of the scheduler, retried while it starts: on a loaded machine the scheduler can
+    accept a connection and close it during its own start-up (CI saw ``CommClosedError: Stream is
+    closed`` in the handshake), which is not a failure of what the test checks."""
+    deadline = time.monotonic() + deadline_s
+    while True:
+        if scheduler.poll() is not None:
+            pytest.fail(f"the dask scheduler exited ({scheduler.returncode}):\n{log.read_text()[-2000:]}")
+        try:
+            return distributed.Client(address, timeout=30)
+        except (OSError, TimeoutError, distributed.comm.core.CommClosedError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(1.0)
+
+
 @pytest.fixture
 def cluster(tmp_path):
     """A scheduler and two single-thread workers (no nanny: killing the worker kills the worker),
@@ -57,8 +73,8 @@ def cluster(tmp_path):
     workers = [add_worker(), add_worker()]
 
     def wait_for(n):
-        with distributed.Client(address, timeout=60) as client:
-            client.wait_for_workers(n, timeout=90)
+        with _client(address, procs[0], tmp_path / "dask.log") as client:
+            client.wait_for_workers(n, timeout=180)
     try:
         wait_for(2)
         yield SimpleNamespace(address=address, workers=workers, add_worker=add_worker, wait_for=wait_for)
