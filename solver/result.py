@@ -57,7 +57,9 @@ class TakeResult:
     the per-performer calibration subtracted. ``neutral_offsets`` (68, 3) the landmark offsets
     neutral calibration solved with and ``neutral_source`` where its rest came from ("marked
     frames", "every frame", "first second", a cluster; :mod:`solver.fitting.neutral`; None when it
-    did not run).
+    did not run); ``head_rotation`` (3, 3) the rotation from the calibrated model's frame into the
+    performer's head frame (:func:`~solver.fitting.neutral.rest_head_rotation`; None without
+    calibration), which the gaze measures against.
     """
 
     names: list[str]
@@ -89,6 +91,7 @@ class TakeResult:
     gaze_offset: np.ndarray | None = field(default=None, repr=False)
     neutral_offsets: np.ndarray | None = field(default=None, repr=False)
     neutral_source: str | None = None
+    head_rotation: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:
@@ -125,12 +128,21 @@ class TakeResult:
         return held
 
     def head_ypr(self) -> np.ndarray:
-        """(T, 3) head yaw, pitch, roll in radians (NaN on lost frames); see ``solver.geometry.rotations.rvec_to_ypr``."""
+        """(T, 3) head yaw, pitch, roll in radians (NaN on lost frames); see ``solver.geometry.rotations.rvec_to_ypr``.
+
+        The performer's head, not the calibrated model's pose: turned by ``head_rotation`` when
+        neutral calibration set one, so the head and the eyes (``gaze``, measured in the same head
+        frame) give the world's gaze together. ``rvecs`` stay the model's pose, which overlays the
+        footage."""
+        import cv2
+
         from .geometry.rotations import rvec_to_ypr
 
+        M = np.eye(3) if self.head_rotation is None else np.asarray(self.head_rotation, np.float64)
         out = _nan((self.n_frames, 3))
         for k in np.flatnonzero(~self.lost):
-            out[k] = rvec_to_ypr(self.rvecs[k])
+            R = cv2.Rodrigues(np.asarray(self.rvecs[k], np.float64).reshape(3, 1))[0] @ M.T
+            out[k] = rvec_to_ypr(cv2.Rodrigues(R)[0].ravel())
         return out
 
     def _times_from_zero(self) -> np.ndarray:

@@ -37,7 +37,6 @@ from .rig import Rig
 from .settings import CaptureSettings
 from .take import TakeSource
 
-
 #: Neutral calibration without marked frames tries each candidate rest on at most this many frames
 #: of the take (evenly spread; ~0.2 s of solving each).
 REST_TRIAL_FRAMES = 100
@@ -155,7 +154,7 @@ class CaptureSession:
                                        take.label, chunk, "neutral calibration: frame" if neutral else "frame")
         if not neutral:
             return first
-        from .fitting.neutral import neutral_offsets
+        from .fitting.neutral import neutral_offsets, rest_head_rotation
         from .prior.terms import prior_at_rest
         from .tracking.lids import closed_levels
         from .tracking.network import network_targets
@@ -174,33 +173,41 @@ class CaptureSession:
             offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
                                               first.tvecs[rest], settings.jaw_mode), "marked frames"
         elif tracked.sum() >= 3:
-            offsets, chosen = self._choose_rest(frames, rig, settings, first, prior, closed)
+            offsets, chosen, rest = self._choose_rest(frames, rig, settings, first, prior, closed)
         else:
             return first           # too little tracked to calibrate on
+        head = (rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest],
+                                   settings.jaw_mode) if rest.any() else np.eye(3))
         seconds = _time.perf_counter() - t0 + first.solve_seconds
         final = yield from self._solve(iter(frames), len(frames),
                                        self._tracker(rig, settings, offsets, prior, closed),
                                        settings, take.label, chunk, measured=measured)
         final.solve_seconds += seconds
-        final.neutral_offsets, final.neutral_source = offsets, chosen
+        final.neutral_offsets, final.neutral_source, final.head_rotation = offsets, chosen, head
         return final
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
-                     prior, lid_closed=None) -> tuple[np.ndarray, str]:
+                     prior, lid_closed=None) -> tuple[np.ndarray, str, np.ndarray]:
         """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
         the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
         least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
         a prior, the residual alone), each trial with the lids' term. Not with the detector's
         scores (:mod:`solver.tracking.network`): their energy in the score flipped
         ``single_face.mp4``'s rest to its smile (dlib, ridge prior: smile 0.98 → 0.06, pucker and
-        frown 1.0). Returns the offsets and the candidate's name."""
-        from .fitting.neutral import lifted_residuals, rest_candidates
+        frown 1.0). Returns the offsets, the candidate's name and a (T,) mask of the frames at that
+        rest (:func:`rest_frames`; none for the rig's own neutral)."""
+        from .fitting.neutral import (
+            NO_OFFSETS,
+            lifted_residuals,
+            rest_candidates,
+            rest_frames,
+        )
 
         rows = np.flatnonzero(~first.lost)
         samples, used = lifted_residuals(rig, self.camera, first.landmarks[rows], first.rvecs[rows],
                                          first.tvecs[rows], settings.jaw_mode)
         if not len(samples):
-            return np.zeros((68, 3)), "none (no frame could be measured)"
+            return np.zeros((68, 3)), "none (no frame could be measured)", np.zeros(first.n_frames, bool)
         candidates = rest_candidates(samples, first.times[rows[used]])
         trial = frames[::max(1, len(frames) // REST_TRIAL_FRAMES)]
         best, best_score = "every frame", np.inf
@@ -214,7 +221,10 @@ class CaptureSession:
             score = energy + REST_DATA_WEIGHT * float(np.mean([r.reprojection_error_px ** 2 for r in solved]))
             if score < best_score:
                 best, best_score = name, score
-        return candidates[best], best
+        at_rest = np.zeros(first.n_frames, bool)
+        if best != NO_OFFSETS:
+            at_rest[rows[used[rest_frames(samples, candidates[best])]]] = True
+        return candidates[best], best, at_rest
 
     def _gaze(self, result: TakeResult, take: TakeSource, settings: CaptureSettings) -> TakeResult:
         """With ``settings.gaze``: the take's gaze and eyeLook shapes from its iris centres

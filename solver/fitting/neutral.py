@@ -22,6 +22,13 @@ landmark uses. The shape deltas stay the rig's: an expression is read as the cha
 performer's rest. The offsets are used for fitting only; the rig, and everything exported, keeps
 its shape.
 
+The head those offsets hold (:func:`rest_head_rotation`): the inner points pose the rest with the
+rig's nose and mouth depth, and a performer's differ, so the calibrated model can sit pitched by
+degrees against the performer's head (17.9° and 28.2° on the james and astronaut clips of
+``benchmarks/bench_real.py`` with their true landmarks). The shapes are measured in the model's
+frame and do not mind; the eyes' gaze is an angle against the head, so it is measured in the head
+that all 68 points pose, and the head angles written out (Live Link, weights CSV) are that head's.
+
 Which rest (:func:`rest_candidates`; the session decides, :meth:`~solver.session.CaptureSession.steps`):
 the frames the user marks (``--neutral-frames``, the panel's Neutral Frames, a manifest's
 ``neutral_frames``) when there are any. Otherwise each landmark's residual has a *mode* over the
@@ -59,6 +66,8 @@ True
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..errors import FacecapError
@@ -81,6 +90,10 @@ FIRST_SECONDS = 1.0
 #: 15 % of the frames or more).
 CLUSTERS = 4
 MIN_CLUSTER_FRACTION = 0.15
+#: :func:`rest_candidates`' name of the candidate with no offsets.
+NO_OFFSETS = "the rig's neutral"
+#: :func:`rest_frames`: the fraction of the take's frames nearest the chosen rest taken as at rest.
+REST_FRACTION = 0.25
 
 
 def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
@@ -102,23 +115,18 @@ def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.
         The tracker's jaw mode: with "contour" the jaw-line points are measured against the
         silhouette vertex the tracker picks at that pose (:class:`~solver.tracking.tracker.JawContour`).
     """
-    from ..tracking.pose import solve_pnp
     from ..tracking.tracker import JAW_LANDMARKS, JawContour
 
     pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
     contour = JawContour.from_rig(rig) if jaw_mode == "contour" else None
     vertices = np.asarray(rig.landmark_vertices).copy()
-    inner = INNER_LANDMARKS
     lifted, used = [], []
     for k in range(len(pts)):
         seen = camera.undistort_points(pts[k])
         if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
             continue
-        # the pose of the rig's neutral alone, from the inner points (the silhouette slides)
-        model = rig.neutral[vertices].astype(np.float64)
-        pose = solve_pnp(model[inner], seen[inner], camera, np.asarray(rvecs[k], np.float64),
-                         np.asarray(tvecs[k], np.float64), ransac=False, dist=np.zeros(5))
-        if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
+        pose = _inner_pose(rig, camera, seen, rvecs[k], tvecs[k])
+        if pose is None:
             continue
         if contour is not None:   # the jaw points' vertices at this pose, as the tracker picks them
             vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec, camera.K)
@@ -146,6 +154,61 @@ def neutral_offsets(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.n
     if not len(samples):
         raise FacecapError("neutral calibration needs at least one frame at rest with a tracked face")
     return landmark_modes(samples)
+
+
+def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
+                       tvecs: np.ndarray, jaw_mode: str = "contour") -> np.ndarray:
+    """(3, 3) rotation ``M`` from the calibrated model's frame into the performer's head frame,
+    from frames at rest (arguments as in :func:`lifted_residuals`).
+
+    Why: the calibrated neutral is posed on the inner points (:func:`lifted_residuals`), whose pitch
+    rests on the nose's few centimetres of depth; a performer whose nose or mouth sits a few
+    millimetres from the rig's gets a rest pose pitched by degrees, and the offsets lock that pitch
+    into every frame's pose. The face's shapes do not mind (the offsets are measured in that
+    frame), but the eyes do: their gaze is an angle against the head, so a pitched head reads as
+    eyes looking up or down (``benchmarks/bench_real.py``: inner-point rests pitched 17.9° on the
+    james clip and 28.2° on the astronaut with their true landmarks, and eyeLookUp 0.4–0.6 on their
+    neutral frames). All 68 points, the jaw line at its silhouette, pose a frontal face within 3°
+    on both (the jaw's width and the chin's height fix the pitch the inner points leave loose), so
+    the head's true orientation is taken from them: ``M = R_all68ᵀ · R_inner``, the rotations'
+    mean over the frames. The tracker's pose ``R`` then has the head at ``R · Mᵀ``; the gaze turns
+    its directions by ``M`` (:func:`solver.tracking.gaze.raw_gaze`). The identity when no frame
+    could be posed.
+
+    Measured (``benchmarks/bench_real.py``, all faces, MediaPipe): neutral-frame mean |w| 0.046 →
+    0.035, false-activation mean 0.072 → 0.061; ``benchmarks/bench_gaze_clips.py``: the eyes at the
+    lens read −17.6° / −11.8° of pitch on the astronaut / james clips, now −2.9° / −3.0°; the
+    gaze signs stay 12/12 per detector and ``benchmarks/bench_actor.py`` is unchanged (no gaze)."""
+    from scipy.spatial.transform import Rotation
+
+    from ..tracking.pose import solve_pnp
+    from ..tracking.tracker import JAW_LANDMARKS, JawContour
+
+    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
+    contour = JawContour.from_rig(rig) if jaw_mode == "contour" else None
+    base = np.asarray(rig.landmark_vertices)
+    rotations = []
+    for k in range(len(pts)):
+        seen = camera.undistort_points(pts[k])
+        if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
+            continue
+        inner = _inner_pose(rig, camera, seen, rvecs[k], tvecs[k])
+        if inner is None:
+            continue
+        pose, vertices = inner, base.copy()
+        for _ in range(3):    # the silhouette vertices depend on the pose they fix
+            if contour is not None:
+                vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec,
+                                                         camera.K)
+            pose = solve_pnp(rig.neutral[vertices].astype(np.float64), seen, camera, pose.rvec, pose.tvec,
+                             ransac=False, dist=np.zeros(5))
+            if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
+                break
+        else:
+            rotations.append(_rotation(pose.rvec).T @ _rotation(inner.rvec))
+    if not rotations:
+        return np.eye(3)
+    return Rotation.from_matrix(np.array(rotations)).mean().as_matrix()
 
 
 def landmark_modes(samples: np.ndarray, bandwidth: float = MODE_BANDWIDTH, iterations: int = 20) -> np.ndarray:
@@ -182,7 +245,7 @@ def rest_candidates(samples: np.ndarray, times: np.ndarray) -> dict[str, np.ndar
     (SciPy's ``kmeans2``, k-means++ seeded by ``seed``) that holds enough frames."""
     from scipy.cluster.vq import kmeans2
 
-    out = {"the rig's neutral": np.zeros((68, 3)), "every frame": landmark_modes(samples)}
+    out = {NO_OFFSETS: np.zeros((68, 3)), "every frame": landmark_modes(samples)}
     t = np.asarray(times, np.float64)
     first = t <= t.min() + FIRST_SECONDS
     if first.sum() >= 3:
@@ -190,12 +253,35 @@ def rest_candidates(samples: np.ndarray, times: np.ndarray) -> dict[str, np.ndar
     k = min(CLUSTERS, len(samples) // 5)
     if k >= 2:
         X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
-        _, label = kmeans2(X, farthest_points(X, k), minit="matrix")
+        with warnings.catch_warnings():   # an empty cluster is no candidate, not a user's concern
+            warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
+            _, label = kmeans2(X, farthest_points(X, k), minit="matrix")
         for c in range(k):
             n = int((label == c).sum())
             if n >= max(5, MIN_CLUSTER_FRACTION * len(samples)):
                 out[f"cluster {c + 1} ({n} frames)"] = landmark_modes(samples[label == c])
     return out
+
+
+def rest_frames(samples: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Positions into ``samples`` (F, 68, 3) of the frames nearest the rest ``offsets`` (68, 3) on
+    the inner landmarks: the nearest :data:`REST_FRACTION` of them, at least 3 (all when fewer)."""
+    d = np.linalg.norm((samples - offsets)[:, INNER_LANDMARKS], axis=2).mean(axis=1)
+    n = min(len(d), max(3, round(REST_FRACTION * len(d))))
+    return np.sort(np.argsort(d, kind="stable")[:n])
+
+
+def _inner_pose(rig: Rig, camera: Camera, seen: np.ndarray, rvec, tvec):
+    """The pose of the rig's neutral alone from the inner points (the silhouette slides) of one
+    frame's undistorted landmarks, started at its solved pose; None when PnP fails."""
+    from ..tracking.pose import solve_pnp
+
+    model = rig.neutral[np.asarray(rig.landmark_vertices)[INNER_LANDMARKS]].astype(np.float64)
+    pose = solve_pnp(model, seen[INNER_LANDMARKS], camera, np.asarray(rvec, np.float64),
+                     np.asarray(tvec, np.float64), ransac=False, dist=np.zeros(5))
+    if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
+        return None
+    return pose
 
 
 def _rotation(rvec) -> np.ndarray:

@@ -158,7 +158,8 @@ def _ypr(g: np.ndarray) -> np.ndarray:
 
 
 def raw_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rvecs: np.ndarray,
-             tvecs: np.ndarray, K: np.ndarray, lost: np.ndarray | None = None) -> np.ndarray:
+             tvecs: np.ndarray, K: np.ndarray, lost: np.ndarray | None = None,
+             head_rotation: np.ndarray | None = None) -> np.ndarray:
     """Per-eye raw gaze of every frame: (T, 2, 4) ``[yaw, pitch, lens_yaw, lens_pitch]`` radians in
     the head's frame, NaN where an eye has no centre (or a confidence below :data:`MIN_CONFIDENCE`)
     or the head is ``lost`` / its pose NaN; ``lens_*`` is the direction from that eyeball to the
@@ -172,8 +173,11 @@ def raw_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rv
     landmarks : (T, 68, 2) detected landmarks whose eye corners anchor the eyeballs, or None (pose only).
     rvecs, tvecs : (T, 3) head poses (OpenCV camera-from-rig, as the tracker solves them).
     K : (3, 3) camera matrix.
+    head_rotation : (3, 3) from the rig's frame into the performer's head frame, the frame the angles
+        are measured in (:func:`solver.fitting.neutral.rest_head_rotation`; None: the rig's own).
     """
     eyes = np.asarray(eyes, np.float64).reshape(-1, 2, 3)
+    M = np.eye(3) if head_rotation is None else np.asarray(head_rotation, np.float64).reshape(3, 3)
     T = len(eyes)
     R = _rotations(np.nan_to_num(rvecs))
     t = np.asarray(tvecs, np.float64).reshape(T, 3)
@@ -205,7 +209,7 @@ def raw_gaze(model: EyeModel, eyes: np.ndarray, landmarks: np.ndarray | None, rv
         g = d * s[:, None] - centre
         g /= np.linalg.norm(g, axis=1, keepdims=True)
         lens = -centre / np.linalg.norm(centre, axis=1, keepdims=True)
-        head = np.einsum("tji,tj->ti", R, g), np.einsum("tji,tj->ti", R, lens)   # Rᵀ·v
+        head = (np.einsum("tji,tj->ti", R, g) @ M.T, np.einsum("tji,tj->ti", R, lens) @ M.T)   # M·Rᵀ·v
         use = (~bad & np.isfinite(eyes[:, e]).all(axis=1) & (eyes[:, e, 2] >= MIN_CONFIDENCE)
                & (centre[:, 2] > 0) & (head[0][:, 2] >= math.cos(math.radians(MAX_EYE_ROTATION_DEG))))
         out[use, e, :2] = _ypr(head[0][use])
@@ -586,10 +590,16 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
         E[held] = np.nan      # closing, shut or reopening: the filter holds the gaze through it
     # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected
     # corners added their noise (bench_online's gaze scene: 3.3° → 5.6° raw error at σ = 2 px)
-    def solve(model: EyeModel) -> np.ndarray:
-        return raw_gaze(model, E, None, result.rvecs, result.tvecs, result.camera.K, result.lost)
+    # the angles are against the performer's head, which a calibrated rest may hold turned in the
+    # rig's frame (:func:`solver.fitting.neutral.rest_head_rotation`)
+    M = getattr(result, "head_rotation", None)
+    M = np.eye(3) if M is None else np.asarray(M, np.float64)
 
-    model = EyeModel.from_rig(rig, landmark_offsets=getattr(result, "neutral_offsets", None))
+    def solve(model: EyeModel) -> np.ndarray:
+        return raw_gaze(model, E, None, result.rvecs, result.tvecs, result.camera.K, result.lost, M)
+
+    model = EyeModel.from_rig(rig, forward=M.T @ [0.0, 0.0, 1.0],
+                              landmark_offsets=getattr(result, "neutral_offsets", None))
     raw = solve(model)
     if not np.isfinite(raw[:, :, 0]).any():
         return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"

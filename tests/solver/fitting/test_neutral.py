@@ -123,3 +123,17 @@ def test_prior_at_rest_keeps_the_covariance_and_drops_the_mean():
     assert gr.value_grad_hess(np.zeros(2))[0] == 0.0
     ridge = RidgePrior(2.0)
     assert prior_at_rest(ridge) is ridge and prior_at_rest(None) is None
+
+
+def test_the_rest_head_rotation_is_the_identity_for_the_rigs_own_face():
+    """Frames of the rig's own face at rest: the inner points and all 68 pose it alike."""
+    from solver.fitting.neutral import rest_head_rotation
+
+    rig = face_rig()
+    rvec = cv2.Rodrigues(R_FRONT)[0].ravel()
+    rng = np.random.default_rng(5)
+    pts = np.array([project(rig.neutral.astype(np.float64), rvec, T_FRONT, CAMERA.K) + rng.normal(0, 0.2, (68, 2))
+                    for _ in range(5)])
+    M = rest_head_rotation(rig, CAMERA, pts, np.tile(rvec, (5, 1)), np.tile(T_FRONT, (5, 1)), "fixed")
+    assert np.allclose(M @ M.T, np.eye(3), atol=1e-9)
+    assert np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))) < 0.5

@@ -350,3 +350,32 @@ def test_blinks_hold_the_gaze_instead_of_reading_a_sinking_iris():
     for k in range(16, 23):
         out = f.step(np.full((2, 2), np.nan), np.zeros(2), times[k])
         np.testing.assert_allclose(out, before)
+
+
+def test_a_calibrated_rest_pitched_by_the_rigs_nose_does_not_read_as_eyes_looking_up(monkeypatch):
+    """A rig whose nose juts 2 cm and sits 6 mm lower than the performer's: the rest posed on the
+    inner points is pitched, and the offsets hold that pitch in every frame. The eyes, at the lens
+    with a frontal head, then read as looking up unless their angles are measured against the
+    head that all 68 points pose (:func:`solver.fitting.neutral.rest_head_rotation`); the head's
+    Live Link angles are turned with them."""
+    from solver.fitting import neutral
+
+    base = _eye_rig()
+    L = base.neutral.copy()
+    L[27:36, 2] += 2.0
+    L[27:36, 1] -= 0.6
+    rig = Rig(L, base.deltas, base.names, landmark_vertices=np.arange(68))
+    camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], *SIZE)
+    gazes = [AT_LENS] * 12 + [(20, 0)] * 8 + [(0, 12)] * 8 + [AT_LENS] * 6
+    session = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed"))
+    measured = session.run(_take(gazes))
+    monkeypatch.setattr(neutral, "rest_head_rotation", lambda *a, **k: np.eye(3))
+    unturned = session.run(_take(gazes))
+    def pitch(r):   # the eyes' pitch at the lens (truth: 0)
+        return abs(np.degrees(r.gaze[:12, :, 1])).mean()
+
+    assert pitch(unturned) > 6.0                       # the model's pitch, read as a look up
+    assert pitch(measured) < 0.75 * pitch(unturned)
+    np.testing.assert_allclose(np.degrees(measured.gaze[17:20, :, 0]), 20, atol=3)   # looks still read
+    head = np.degrees(measured.head_ypr()[:12, 1]).mean(), np.degrees(unturned.head_ypr()[:12, 1]).mean()
+    assert abs(head[0]) < abs(head[1]) - 2.0           # the head's pitch is the performer's, nearer 0
