@@ -27,7 +27,8 @@ rig's nose and mouth depth, and a performer's differ, so the calibrated model ca
 degrees against the performer's head (17.9° and 28.2° on the james and astronaut clips of
 ``benchmarks/bench_real.py`` with their true landmarks). The shapes are measured in the model's
 frame and do not mind; the eyes' gaze is an angle against the head, so it is measured in the head
-that all 68 points pose, and the head angles written out (Live Link, weights CSV) are that head's.
+whose pitch all 68 points pose, and the head angles written out (Live Link, weights CSV) are that
+head's.
 
 Which rest (:func:`rest_candidates`; the session decides, :meth:`~solver.session.CaptureSession.steps`):
 the frames the user marks (``--neutral-frames``, the panel's Neutral Frames, a manifest's
@@ -157,9 +158,9 @@ def neutral_offsets(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.n
 
 
 def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray,
-                       tvecs: np.ndarray, jaw_mode: str = "contour") -> np.ndarray:
-    """(3, 3) rotation ``M`` from the calibrated model's frame into the performer's head frame,
-    from frames at rest (arguments as in :func:`lifted_residuals`).
+                       tvecs: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation ``M`` from the calibrated model's frame into the performer's head frame: a
+    pitch (about the rig's x axis), from frames at rest (arguments as in :func:`lifted_residuals`).
 
     Why: the calibrated neutral is posed on the inner points (:func:`lifted_residuals`), whose pitch
     rests on the nose's few centimetres of depth; a performer whose nose or mouth sits a few
@@ -168,26 +169,24 @@ def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: n
     frame), but the eyes do: their gaze is an angle against the head, so a pitched head reads as
     eyes looking up or down (``benchmarks/bench_real.py``: inner-point rests pitched 17.9° on the
     james clip and 28.2° on the astronaut with their true landmarks, and eyeLookUp 0.4–0.6 on their
-    neutral frames). All 68 points, the jaw line at its silhouette, pose a frontal face within 3°
-    on both (the jaw's width and the chin's height fix the pitch the inner points leave loose), so
-    the head's true orientation is taken from them: ``M = R_all68ᵀ · R_inner``, the rotations'
-    mean over the frames. The tracker's pose ``R`` then has the head at ``R · Mᵀ``; the gaze turns
-    its directions by ``M`` (:func:`solver.tracking.gaze.raw_gaze`). The identity when no frame
-    could be posed.
+    neutral frames). All 68 landmark vertices pose a frontal face within 3° on both: the jaw line
+    and chin, far below the eyes, fix the pitch the inner points leave loose. Only the pitch is
+    taken from them (the median over the frames of ``R_all68ᵀ · R_inner``'s rotation about x):
+    yaw and roll are held well by the inner points' width, and the jaw line of a turned head is a
+    silhouette the fixed vertices miss (with the whole rotation, ``benchmarks/bench_gaze_clips.py``'s
+    breakingbad head, turned ~40°, lost 5° of yaw with dlib). The tracker's pose ``R`` then has the
+    head at ``R · Mᵀ``; the gaze turns its directions by ``M`` (:func:`solver.tracking.gaze.raw_gaze`).
+    The identity when no frame could be posed.
 
     Measured (``benchmarks/bench_real.py``, all faces, MediaPipe): neutral-frame mean |w| 0.046 →
-    0.035, false-activation mean 0.072 → 0.061; ``benchmarks/bench_gaze_clips.py``: the eyes at the
-    lens read −17.6° / −11.8° of pitch on the astronaut / james clips, now −2.9° / −3.0°; the
+    0.036, false-activation mean 0.072 → 0.062; ``benchmarks/bench_gaze_clips.py``: the eyes at the
+    lens read −17.6° / −11.8° of pitch on the astronaut / james clips, now −2.3° / −2.9°; the
     gaze signs stay 12/12 per detector and ``benchmarks/bench_actor.py`` is unchanged (no gaze)."""
-    from scipy.spatial.transform import Rotation
-
     from ..tracking.pose import solve_pnp
-    from ..tracking.tracker import JAW_LANDMARKS, JawContour
 
     pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
-    contour = JawContour.from_rig(rig) if jaw_mode == "contour" else None
-    base = np.asarray(rig.landmark_vertices)
-    rotations = []
+    model = rig.neutral[np.asarray(rig.landmark_vertices)].astype(np.float64)
+    pitches = []
     for k in range(len(pts)):
         seen = camera.undistort_points(pts[k])
         if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
@@ -195,20 +194,14 @@ def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: n
         inner = _inner_pose(rig, camera, seen, rvecs[k], tvecs[k])
         if inner is None:
             continue
-        pose, vertices = inner, base.copy()
-        for _ in range(3):    # the silhouette vertices depend on the pose they fix
-            if contour is not None:
-                vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec,
-                                                         camera.K)
-            pose = solve_pnp(rig.neutral[vertices].astype(np.float64), seen, camera, pose.rvec, pose.tvec,
-                             ransac=False, dist=np.zeros(5))
-            if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
-                break
-        else:
-            rotations.append(_rotation(pose.rvec).T @ _rotation(inner.rvec))
-    if not rotations:
+        whole = solve_pnp(model, seen, camera, inner.rvec, inner.tvec, ransac=False, dist=np.zeros(5))
+        if whole is None or not whole.ok or not np.isfinite(whole.rvec).all():
+            continue
+        M = _rotation(whole.rvec).T @ _rotation(inner.rvec)
+        pitches.append(np.arctan2(M[2, 1], M[1, 1]))
+    if not pitches:
         return np.eye(3)
-    return Rotation.from_matrix(np.array(rotations)).mean().as_matrix()
+    return _rotation([float(np.median(pitches)), 0.0, 0.0])
 
 
 def landmark_modes(samples: np.ndarray, bandwidth: float = MODE_BANDWIDTH, iterations: int = 20) -> np.ndarray:
