@@ -93,7 +93,9 @@ CLUSTERS = 4
 MIN_CLUSTER_FRACTION = 0.15
 #: :func:`rest_candidates`' name of the candidate with no offsets.
 NO_OFFSETS = "the rig's neutral"
-#: :func:`rest_frames`: the fraction of the take's frames nearest the chosen rest taken as at rest.
+#: :func:`rest_frames`: the fraction of the take's frames nearest the chosen rest taken as at rest
+#: (for :func:`rest_head_rotation`): ``benchmarks/bench_real.py``'s MediaPipe figures are the same
+#: to three decimals with 0.1, 0.25, 0.5 and 1 (a one-off sweep), so a quarter is not tuned.
 REST_FRACTION = 0.25
 
 
