@@ -120,17 +120,10 @@ def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.
     """
     from ..tracking.tracker import JAW_LANDMARKS, JawContour
 
-    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
     contour = JawContour.from_rig(rig) if jaw_mode == "contour" else None
     vertices = np.asarray(rig.landmark_vertices).copy()
     lifted, used = [], []
-    for k in range(len(pts)):
-        seen = camera.undistort_points(pts[k])
-        if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
-            continue
-        pose = _inner_pose(rig, camera, seen, rvecs[k], tvecs[k])
-        if pose is None:
-            continue
+    for k, seen, pose in _inner_poses(rig, camera, landmarks, rvecs, tvecs):
         if contour is not None:   # the jaw points' vertices at this pose, as the tracker picks them
             vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec, camera.K)
         model = rig.neutral[vertices].astype(np.float64)
@@ -186,16 +179,9 @@ def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: n
     gaze signs stay 12/12 per detector and ``benchmarks/bench_actor.py`` is unchanged (no gaze)."""
     from ..tracking.pose import solve_pnp
 
-    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
     model = rig.neutral[np.asarray(rig.landmark_vertices)].astype(np.float64)
     pitches = []
-    for k in range(len(pts)):
-        seen = camera.undistort_points(pts[k])
-        if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
-            continue
-        inner = _inner_pose(rig, camera, seen, rvecs[k], tvecs[k])
-        if inner is None:
-            continue
+    for _, seen, inner in _inner_poses(rig, camera, landmarks, rvecs, tvecs):
         whole = solve_pnp(model, seen, camera, inner.rvec, inner.tvec, ransac=False, dist=np.zeros(5))
         if whole is None or not whole.ok or not np.isfinite(whole.rvec).all():
             continue
@@ -266,17 +252,21 @@ def rest_frames(samples: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.sort(np.argsort(d, kind="stable")[:n])
 
 
-def _inner_pose(rig: Rig, camera: Camera, seen: np.ndarray, rvec, tvec):
-    """The pose of the rig's neutral alone from the inner points (the silhouette slides) of one
-    frame's undistorted landmarks, started at its solved pose; None when PnP fails."""
+def _inner_poses(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray):
+    """``(frame position, undistorted landmarks (68, 2), pose)`` of each frame whose rig neutral
+    could be posed from the inner points alone (the silhouette slides), started at its solved pose."""
     from ..tracking.pose import solve_pnp
 
+    pts = np.asarray(landmarks, np.float64).reshape(-1, 68, 2)
     model = rig.neutral[np.asarray(rig.landmark_vertices)[INNER_LANDMARKS]].astype(np.float64)
-    pose = solve_pnp(model, seen[INNER_LANDMARKS], camera, np.asarray(rvec, np.float64),
-                     np.asarray(tvec, np.float64), ransac=False, dist=np.zeros(5))
-    if pose is None or not pose.ok or not np.isfinite(pose.rvec).all():
-        return None
-    return pose
+    for k in range(len(pts)):
+        seen = camera.undistort_points(pts[k])
+        if not np.isfinite(seen).all() or not np.isfinite(rvecs[k]).all():
+            continue
+        pose = solve_pnp(model, seen[INNER_LANDMARKS], camera, np.asarray(rvecs[k], np.float64),
+                         np.asarray(tvecs[k], np.float64), ransac=False, dist=np.zeros(5))
+        if pose is not None and pose.ok and np.isfinite(pose.rvec).all():
+            yield k, seen, pose
 
 
 def _rotation(rvec) -> np.ndarray:
