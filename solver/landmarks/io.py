@@ -36,13 +36,16 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import TYPE_CHECKING, Iterable, Iterator
 
 import numpy as np
 
 from ..errors import InputFileError
 from ..fileio import read_input_text
 from ..fileio import atomic_open, atomic_write_text
+
+if TYPE_CHECKING:     # scores.py imports OpenCV and MediaPipe's loader; a landmark file needs neither
+    from .scores import TakeScores
 
 N_POINTS = 68
 SOLVER_COLUMNS = ["frame", "time"] + [f"{a}{i}" for i in range(N_POINTS) for a in ("x", "y")]
@@ -81,7 +84,7 @@ class LandmarkTrack:
     smoothed: str | None = field(default=None, compare=False)
     eyes: np.ndarray | None = field(default=None, compare=False)
     #: The detector's own blendshape scores (:class:`~solver.landmarks.scores.TakeScores`), or None.
-    scores: object = field(default=None, compare=False)
+    scores: TakeScores | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=np.float64).reshape(-1, N_POINTS, 2)
