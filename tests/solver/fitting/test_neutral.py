@@ -137,3 +137,15 @@ def test_the_rest_head_rotation_is_the_identity_for_the_rigs_own_face():
     M = rest_head_rotation(rig, CAMERA, pts, np.tile(rvec, (5, 1)), np.tile(T_FRONT, (5, 1)))
     assert np.allclose(M @ M.T, np.eye(3), atol=1e-9)
     assert np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))) < 0.5
+
+
+def test_rest_frames_are_the_nearest_quarter_and_at_least_three():
+    from solver.fitting.neutral import REST_FRACTION, rest_frames
+
+    rng = np.random.default_rng(2)
+    rest = rng.normal(0, 0.1, (68, 3))
+    samples = np.repeat(rest[None], 40, axis=0) + rng.normal(0, 0.01, (40, 68, 3))
+    samples[::2] += 0.5                                       # every other frame holds an expression
+    near = rest_frames(samples, rest)
+    assert len(near) == round(REST_FRACTION * 40) and (near % 2 == 1).all()
+    assert len(rest_frames(samples[:4], rest)) == 3           # a short take still gives three
