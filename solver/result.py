@@ -134,15 +134,12 @@ class TakeResult:
         neutral calibration set one, so the head and the eyes (``gaze``, measured in the same head
         frame) give the world's gaze together. ``rvecs`` stay the model's pose, which overlays the
         footage."""
-        import cv2
-
-        from .geometry.rotations import rvec_to_ypr
+        from .geometry.rotations import matrix_to_ypr, rotation_matrix
 
         M = np.eye(3) if self.head_rotation is None else np.asarray(self.head_rotation, np.float64)
         out = _nan((self.n_frames, 3))
         for k in np.flatnonzero(~self.lost):
-            R = cv2.Rodrigues(np.asarray(self.rvecs[k], np.float64).reshape(3, 1))[0] @ M.T
-            out[k] = rvec_to_ypr(cv2.Rodrigues(R)[0].ravel())
+            out[k] = matrix_to_ypr(rotation_matrix(self.rvecs[k]) @ M.T)
         return out
 
     def _times_from_zero(self) -> np.ndarray:

@@ -73,6 +73,7 @@ import numpy as np
 
 from ..errors import FacecapError
 from ..geometry.camera import Camera
+from ..geometry.rotations import rotation_matrix
 from ..rig import Rig
 
 #: iBUG landmarks that set the rest frames' pose: all but the jaw line 0–16 (silhouette points,
@@ -127,7 +128,7 @@ def lifted_residuals(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.
         if contour is not None:   # the jaw points' vertices at this pose, as the tracker picks them
             vertices[JAW_LANDMARKS] = contour.select(rig, np.zeros(rig.n_shapes), pose.rvec, pose.tvec, camera.K)
         model = rig.neutral[vertices].astype(np.float64)
-        R = _rotation(pose.rvec)
+        R = rotation_matrix(pose.rvec)
         cam = model @ R.T + np.asarray(pose.tvec, np.float64).reshape(1, 3)
         if not (cam[:, 2] > 0).all():
             continue
@@ -185,11 +186,11 @@ def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: n
         whole = solve_pnp(model, seen, camera, inner.rvec, inner.tvec, ransac=False, dist=np.zeros(5))
         if whole is None or not whole.ok or not np.isfinite(whole.rvec).all():
             continue
-        M = _rotation(whole.rvec).T @ _rotation(inner.rvec)
+        M = rotation_matrix(whole.rvec).T @ rotation_matrix(inner.rvec)
         pitches.append(np.arctan2(M[2, 1], M[1, 1]))
     if not pitches:
         return np.eye(3)
-    return _rotation([float(np.median(pitches)), 0.0, 0.0])
+    return rotation_matrix([float(np.median(pitches)), 0.0, 0.0])
 
 
 def landmark_modes(samples: np.ndarray, bandwidth: float = MODE_BANDWIDTH, iterations: int = 20) -> np.ndarray:
@@ -267,9 +268,3 @@ def _inner_poses(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: np.ndar
                          np.asarray(tvecs[k], np.float64), ransac=False, dist=np.zeros(5))
         if pose is not None and pose.ok and np.isfinite(pose.rvec).all():
             yield k, seen, pose
-
-
-def _rotation(rvec) -> np.ndarray:
-    import cv2
-
-    return cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3, 1))[0]

@@ -16,9 +16,9 @@ import cv2
 import numpy as np
 
 
-def rotation_matrix(w: np.ndarray) -> np.ndarray:
+def rotation_matrix(w) -> np.ndarray:
     """Rotation matrix exp([w]×) of an axis-angle vector (OpenCV's Rodrigues)."""
-    return cv2.Rodrigues(w)[0]
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
 
 def rvec_to_quat(rvec: np.ndarray) -> np.ndarray:
@@ -62,7 +62,11 @@ def rvec_to_ypr(rvec: np.ndarray) -> np.ndarray:
     (camera axes flipped into model axes); it is decomposed as ``H = Ry(yaw) · Rx(pitch) · Rz(roll)``
     (yaw about +y, pitch about +x, roll about +z of the head).
     """
-    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))
+    return matrix_to_ypr(rotation_matrix(rvec))
+
+
+def matrix_to_ypr(R: np.ndarray) -> np.ndarray:
+    """:func:`rvec_to_ypr` of a model→camera rotation matrix (3, 3)."""
     H = np.diag([1.0, -1.0, -1.0]) @ R
     pitch = np.arcsin(np.clip(-H[1, 2], -1.0, 1.0))
     yaw = np.arctan2(H[0, 2], H[2, 2])

@@ -592,14 +592,13 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     # corners added their noise (bench_online's gaze scene: 3.3° → 5.6° raw error at σ = 2 px)
     # the angles are against the performer's head, which a calibrated rest may hold turned in the
     # rig's frame (:func:`solver.fitting.neutral.rest_head_rotation`)
-    M = getattr(result, "head_rotation", None)
-    M = np.eye(3) if M is None else np.asarray(M, np.float64)
+    M = np.eye(3) if result.head_rotation is None else np.asarray(result.head_rotation, np.float64)
 
     def solve(model: EyeModel) -> np.ndarray:
         return raw_gaze(model, E, None, result.rvecs, result.tvecs, result.camera.K, result.lost, M)
 
     model = EyeModel.from_rig(rig, forward=M.T @ [0.0, 0.0, 1.0],
-                              landmark_offsets=getattr(result, "neutral_offsets", None))
+                              landmark_offsets=result.neutral_offsets)
     raw = solve(model)
     if not np.isfinite(raw[:, :, 0]).any():
         return f"{result.label}: gaze is on but no iris centre was usable (closed eyes or lost face)"
