@@ -176,8 +176,7 @@ class CaptureSession:
             offsets, chosen, rest = self._choose_rest(frames, rig, settings, first, prior, closed)
         else:
             return first           # too little tracked to calibrate on
-        head = (rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest])
-                if rest.any() else np.eye(3))
+        head = rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest])
         seconds = _time.perf_counter() - t0 + first.solve_seconds
         final = yield from self._solve(iter(frames), len(frames),
                                        self._tracker(rig, settings, offsets, prior, closed),

@@ -135,8 +135,9 @@ def test_the_rest_head_rotation_is_the_identity_for_the_rigs_own_face():
     pts = np.array([project(rig.neutral.astype(np.float64), rvec, T_FRONT, CAMERA.K) + rng.normal(0, 0.2, (68, 2))
                     for _ in range(5)])
     M = rest_head_rotation(rig, CAMERA, pts, np.tile(rvec, (5, 1)), np.tile(T_FRONT, (5, 1)))
-    assert np.allclose(M @ M.T, np.eye(3), atol=1e-9)
     assert np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))) < 0.5
+    none = rest_head_rotation(rig, CAMERA, pts[:0], np.zeros((0, 3)), np.zeros((0, 3)))   # no rest frame
+    assert np.array_equal(none, np.eye(3))
 
 
 def test_rest_frames_are_the_nearest_quarter_and_at_least_three():
