@@ -170,10 +170,10 @@ def gaze_rotations(gaze: np.ndarray, head_world: np.ndarray, eye_world: np.ndarr
     The gaze rotation ``G = Ry(yaw)·Rx(pitch)`` is in the rig's mesh frame (the solver's frame is
     the mesh's local one; with neutral calibration it is the performer's head, which the model may
     hold a few degrees pitched: :func:`solver.fitting.neutral.rest_head_rotation`, so that eyes
-    looking ahead at rest stay ahead in the mesh, as the eyeLook shapes do); ``head_world`` (3, 3) is the rig object's world rotation, ``eye_world``
-    (3, 3) the eye's current world rotation and ``space_from_world`` (3, 3) the rotation from world
-    to the space its rotation channels live in (the object's parent, or the bone's parent pose
-    space). The eye's new world rotation is ``H·G·Hᵀ · eye_world``, expressed in that space.
+    looking ahead at rest stay ahead in the mesh, as the eyeLook shapes do); ``head_world`` (3, 3)
+    is the rig object's world rotation, ``eye_world`` (3, 3) the eye's current world rotation and
+    ``space_from_world`` (3, 3) the rotation from world to the space its rotation channels live in
+    (the object's parent, or the bone's parent pose space). The eye's new world rotation is ``H·G·Hᵀ · eye_world``, expressed in that space.
     """
     out = np.full((len(gaze), 3, 3), np.nan)
     H = head_world

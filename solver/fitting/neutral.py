@@ -25,7 +25,7 @@ its shape.
 The head those offsets hold (:func:`rest_head_rotation`): the inner points pose the rest with the
 rig's nose and mouth depth, and a performer's differ, so the calibrated model can sit pitched by
 degrees against the performer's head (17.9° and 28.2° on the james and astronaut clips of
-``benchmarks/bench_real.py`` with their true landmarks). The shapes are measured in the model's
+``benchmarks/bench_real.py`` with their true landmarks, a one-off probe). The shapes are measured in the model's
 frame and do not mind; the eyes' gaze is an angle against the head, so it is measured in the head
 whose pitch all 68 points pose, and the head angles written out (Live Link, weights CSV) are that
 head's.
@@ -163,10 +163,10 @@ def rest_head_rotation(rig: Rig, camera: Camera, landmarks: np.ndarray, rvecs: n
     millimetres from the rig's gets a rest pose pitched by degrees, and the offsets lock that pitch
     into every frame's pose. The face's shapes do not mind (the offsets are measured in that
     frame), but the eyes do: their gaze is an angle against the head, so a pitched head reads as
-    eyes looking up or down (``benchmarks/bench_real.py``: inner-point rests pitched 17.9° on the
-    james clip and 28.2° on the astronaut with their true landmarks, and eyeLookUp 0.4–0.6 on their
-    neutral frames). All 68 landmark vertices pose a frontal face within 3° on both: the jaw line
-    and chin, far below the eyes, fix the pitch the inner points leave loose. Only the pitch is
+    eyes looking up or down (a one-off probe on ``benchmarks/bench_real.py``'s clips with their true
+    landmarks: inner-point rests pitched 17.9° on james and 28.2° on the astronaut, all 68 points
+    within 3° on both; the benchmark printed eyeLookUp 0.42 and 0.58 on their neutral frames). The
+    jaw line and chin, far below the eyes, fix the pitch the inner points leave loose. Only the pitch is
     taken from them (the median over the frames of ``R_all68ᵀ · R_inner``'s rotation about x):
     yaw and roll are held well by the inner points' width, and the jaw line of a turned head is a
     silhouette the fixed vertices miss (with the whole rotation, ``benchmarks/bench_gaze_clips.py``'s
