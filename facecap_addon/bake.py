@@ -173,7 +173,8 @@ def gaze_rotations(gaze: np.ndarray, head_world: np.ndarray, eye_world: np.ndarr
     looking ahead at rest stay ahead in the mesh, as the eyeLook shapes do); ``head_world`` (3, 3)
     is the rig object's world rotation, ``eye_world`` (3, 3) the eye's current world rotation and
     ``space_from_world`` (3, 3) the rotation from world to the space its rotation channels live in
-    (the object's parent, or the bone's parent pose space). The eye's new world rotation is ``H·G·Hᵀ · eye_world``, expressed in that space.
+    (the object's parent, or the bone's parent pose space). The eye's new world rotation is
+    ``H·G·Hᵀ · eye_world``, expressed in that space.
     """
     out = np.full((len(gaze), 3, 3), np.nan)
     H = head_world
