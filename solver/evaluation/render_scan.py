@@ -76,28 +76,36 @@ def rotation_ypr(yaw: float, pitch: float = 0.0, roll: float = 0.0) -> np.ndarra
 
 
 def project(points: np.ndarray, R: np.ndarray, scale: float, centre: np.ndarray,
-            size: tuple[int, int]) -> np.ndarray:
-    """Orthographic image coordinates (N, 2) of model points (y up) rotated by ``R`` about
-    ``centre`` and scaled by ``scale`` pixels per unit; ``centre`` lands in the image centre."""
+            size: tuple[int, int], focal: float | None = None) -> np.ndarray:
+    """Image coordinates (N, 2) of model points (y up) rotated by ``R`` about ``centre`` and scaled
+    by ``scale`` pixels per unit at ``centre``, which lands in the image centre.
+
+    ``focal`` None: orthographic. Otherwise a pinhole of that focal length (pixels) looking along −z
+    from ``focal / scale`` units in front of ``centre``, so points nearer the camera come out larger.
+    """
     p = (np.asarray(points, np.float64) - centre) @ R.T
-    return np.c_[p[:, 0] * scale + (size[0] - 1) / 2, -p[:, 1] * scale + (size[1] - 1) / 2]
+    k = scale if focal is None else focal / (focal / scale - p[:, 2])
+    return np.c_[p[:, 0] * k + (size[0] - 1) / 2, -p[:, 1] * k + (size[1] - 1) / 2]
 
 
 def render_textured(mesh: TexturedMesh, texture: np.ndarray, R: np.ndarray, scale: float,
                     centre: np.ndarray, size: tuple[int, int] = (640, 480),
                     background: tuple[int, int, int] = (90, 100, 110), ambient: float = 0.55,
-                    supersample: int = 2) -> np.ndarray:
+                    supersample: int = 2, focal: float | None = None) -> np.ndarray:
     """BGR uint8 image (height, width, 3) of the textured mesh seen along −z after rotation ``R``.
 
-    ``texture`` BGR image; ``scale``/``centre`` as in :func:`project`. Pixels the mesh does not
-    cover get ``background``. Rendering at ``supersample``× and reducing anti-aliases the edges.
+    ``texture`` BGR image; ``scale``/``centre``/``focal`` as in :func:`project`. Pixels the mesh
+    does not cover get ``background``. Rendering at ``supersample``× and reducing anti-aliases the
+    edges. Texture coordinates are interpolated linearly in the image (not perspective-correct: the
+    scan's triangles are a few pixels across).
     """
     tex = np.asarray(texture)
     if tex.ndim != 3 or tex.shape[2] != 3:
         raise FacecapError(f"the texture must be a BGR image (H, W, 3), got {tex.shape}")
     W, H = size[0] * supersample, size[1] * supersample
     v = (mesh.vertices - centre) @ R.T
-    uv_px = project(mesh.vertices, R, scale * supersample, centre, (W, H))
+    uv_px = project(mesh.vertices, R, scale * supersample, centre, (W, H),
+                    None if focal is None else focal * supersample)
     n = vertex_normals(v, mesh.faces)
     light = np.array([-0.3, 0.4, 1.0]) / np.linalg.norm([-0.3, 0.4, 1.0])
     shade = ambient + (1 - ambient) * np.abs(n @ light)
@@ -117,16 +125,12 @@ def render_textured(mesh: TexturedMesh, texture: np.ndarray, R: np.ndarray, scal
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
-def scan_photo(mesh: TexturedMesh, texture: np.ndarray, landmarks3d: np.ndarray,
-               size: tuple[int, int] = (640, 480), iod: float = 110.0, yaw: float = 0.0,
-               pitch: float = 0.0, background: tuple[int, int, int] = (90, 100, 110)
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """A frontal photo of the scan and its 68 landmarks (68, 2), framed like a webcam shot.
-
-    The scan is first turned so its outer eye corners (iBUG 36, 45) are level in depth (scans are
-    rarely captured square to the camera), then by ``yaw``/``pitch``; the eye midpoint sits at
-    (0.5, 0.42) of the frame and the outer eye corners ``iod`` pixels apart.
-    """
+def scan_view(landmarks3d: np.ndarray, size: tuple[int, int] = (640, 480), iod: float = 110.0,
+              yaw: float = 0.0, pitch: float = 0.0) -> tuple[np.ndarray, float, np.ndarray]:
+    """``(R (3, 3), scale px/unit, centre (3,))`` for :func:`project` that frame a scan like a webcam
+    shot: first turned so its outer eye corners (iBUG 36, 45) are level in depth (scans are rarely
+    captured square to the camera), then by ``yaw``/``pitch``; the eye midpoint at (0.5, 0.42) of
+    the frame and the outer eye corners ``iod`` pixels apart."""
     L = np.asarray(landmarks3d, np.float64)
     if L.shape != (68, 3):
         raise FacecapError(f"the scan needs 68 3D landmarks, got {L.shape}")
@@ -138,6 +142,14 @@ def scan_photo(mesh: TexturedMesh, texture: np.ndarray, landmarks3d: np.ndarray,
     scale = iod / iod_units
     # put the eye midpoint at (0.5, 0.42) of the frame: shift the rotation centre accordingly
     offset = np.array([0.0, (0.5 - 0.42) * size[1] / scale, 0.0])
-    centre = eyes - R.T @ offset
+    return R, scale, eyes - R.T @ offset
+
+
+def scan_photo(mesh: TexturedMesh, texture: np.ndarray, landmarks3d: np.ndarray,
+               size: tuple[int, int] = (640, 480), iod: float = 110.0, yaw: float = 0.0,
+               pitch: float = 0.0, background: tuple[int, int, int] = (90, 100, 110)
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A photo of the scan framed by :func:`scan_view`, and its 68 landmarks (68, 2)."""
+    R, scale, centre = scan_view(landmarks3d, size, iod, yaw, pitch)
     img = render_textured(mesh, texture, R, scale, centre, size, background)
-    return img, project(L, R, scale, centre, size)
+    return img, project(landmarks3d, R, scale, centre, size)

@@ -355,7 +355,7 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
         tris = delaunay_triangles(src_all)
     else:
         tris = delaunay_triangles(src)
-    inner_gap0 = np.linalg.norm(pts[[61, 62, 63]] - pts[[67, 66, 65]], axis=1).mean()
+    inner_gap0 = inner_lip_gap(pts)
     eye_gaps0 = eye_gaps(pts)
     skin = lid_colours(img, pts) if eyelids else None
     xs = (np.arange(w) - w / 2) / w
@@ -368,13 +368,7 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
             frame = warp_fast(img, src_all, dst_all, tris, (h, w)).astype(np.float32)
         else:
             frame = warp_fast(img, src, dst, tris, (h, w)).astype(np.float32)
-        gap = np.linalg.norm(face[[61, 62, 63]] - face[[67, 66, 65]], axis=1).mean() - inner_gap0
-        if gap > 0.5:  # an opening mouth shows a dark interior, not stretched lips
-            mask = np.zeros((h, w), np.float32)
-            cv2.fillPoly(mask, [np.round(face[60:68] * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
-            mask = cv2.GaussianBlur(mask, (0, 0), 1.0)
-            dark = 0.6 * min(1.0, gap / (0.15 * d))  # multiplicative: teeth stay visible
-            frame *= (1.0 - dark * mask)[..., None]
+        darken_open_mouth(frame, face, inner_gap0, d)
         if eyelids:
             shade_closed_eyelids(frame, face, eye_gaps0, skin)
         if photometric > 0:
@@ -387,6 +381,30 @@ def expression_frames(image: np.ndarray, landmarks68: np.ndarray, n_frames: int,
         if noise_sigma > 0:
             frame = frame + noise_sigma * rng.standard_normal(size=frame.shape, dtype=np.float32)
         yield np.clip(frame + 0.5, 0, 255).astype(np.uint8), face
+
+
+def inner_lip_gap(points: np.ndarray) -> float:
+    """Mean distance (pixels) between the upper and lower inner lip points (iBUG 61–63, 67–65)."""
+    p = np.asarray(points, np.float64)
+    return float(np.linalg.norm(p[[61, 62, 63]] - p[[67, 66, 65]], axis=1).mean())
+
+
+def darken_open_mouth(frame: np.ndarray, points: np.ndarray, rest_gap: float, iod: float) -> None:
+    """Darken the inner-lip polygon of an opening mouth, in place on a float32 BGR ``frame``.
+
+    A closed-mouth photo or scan has no mouth interior: opened, it shows its lips stretched. Once the
+    inner lips (``points``, iBUG 60–67) part by more than 0.5 px beyond ``rest_gap``, the polygon is
+    multiplied down to 0.4 (teeth stay visible), fully at a gap of 0.15 ``iod``.
+    """
+    gap = inner_lip_gap(points) - rest_gap
+    if gap <= 0.5:
+        return
+    h, w = frame.shape[:2]
+    mask = np.zeros((h, w), np.float32)
+    cv2.fillPoly(mask, [np.round(np.asarray(points)[60:68] * 16).astype(np.int32)], 1.0, cv2.LINE_AA, 4)
+    mask = cv2.GaussianBlur(mask, (0, 0), 1.0)
+    dark = 0.6 * min(1.0, gap / (0.15 * iod))
+    frame *= (1.0 - dark * mask)[..., None]
 
 
 EYES = EYE_POINTS                  # each eye's six lid points, iBUG 36–41 and 42–47
@@ -513,18 +531,30 @@ def make_expression_video(image: np.ndarray, landmarks68: np.ndarray, out_path: 
 
     Returns ``(true_landmarks (T, 68, 2), times (T,))``.
     """
+    img = _as_bgr(image)
+    h, w = img.shape[:2]
+    return write_landmarked_video(expression_frames(img, landmarks68, n_frames, seed=seed, **kwargs),
+                                  out_path, (w, h), fps, landmarks_csv)
+
+
+def write_landmarked_video(frames, out_path: str | os.PathLike, size: tuple[int, int], fps: float = 30.0,
+                           landmarks_csv: str | os.PathLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Write ``(frame BGR uint8, landmarks (68, 2))`` pairs as an mp4v video of ``size`` (w, h)
+    (atomically) and, with ``landmarks_csv``, the landmarks as a solver landmark CSV.
+
+    Returns ``(true_landmarks (T, 68, 2), times (T,))``.
+    """
     out_path = Path(out_path)
     if not out_path.parent.exists():
         raise InputFileError(f"{out_path}: folder {out_path.parent} does not exist")
-    img = _as_bgr(image)
-    h, w = img.shape[:2]
+    w, h = size
     truth = []
     with atomic_path(out_path, suffix=out_path.suffix or ".mp4") as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
         if not writer.isOpened():
             raise InputFileError(f"{out_path}: OpenCV cannot write an mp4v video here (try a .mp4 name)")
         try:
-            for frame, pts in expression_frames(img, landmarks68, n_frames, seed=seed, **kwargs):
+            for frame, pts in frames:
                 writer.write(frame)
                 truth.append(pts)
         finally:
