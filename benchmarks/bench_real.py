@@ -90,6 +90,10 @@ TURNS = {"james_turned": (np.deg2rad(20.0), np.deg2rad(-5.0))}
 #: faces animated in 3D (:mod:`solver.evaluation.scan_animation`) instead of warped in 2D, and the
 #: amplitude of their head motion (yaw, pitch, roll; degrees; slow sinusoids, :func:`head_sway`)
 SCAN_DRIVEN = {"james_3d": (12.0, 6.0, 3.0)}
+#: the rest clip's head motion (``turning_rest``): a performer at rest looking around, further than
+#: ``james_3d`` turns (yaw, pitch, roll amplitudes, degrees), and its length (frames)
+TURNING_REST = (25.0, 12.0, 5.0)
+TURNING_FRAMES = 180
 #: their camera's focal length (pixels): a webcam's ≈ 53° across the 640 px width, not the
 #: solver's guess for an uncalibrated video (1.2 × 640 = 768 px)
 SCAN_FOCAL = 640.0
@@ -171,8 +175,10 @@ def head_sway(n_frames: int, amplitude_deg: tuple[float, float, float]) -> np.nd
     return np.deg2rad(amplitude_deg) * np.sin(2 * np.pi * t[:, None] / periods)
 
 
-def make_scan_clip(face: str, rig, weights, video: Path, true_csv: Path) -> None:
-    """The james scan moved in 3D by the rig at ``weights`` under :func:`head_sway`, rendered."""
+def make_scan_clip(face: str, rig, weights, video: Path, true_csv: Path,
+                   sway: tuple[float, float, float] | None = None) -> None:
+    """The james scan moved in 3D by the rig at ``weights`` under :func:`head_sway` (of the face's
+    amplitudes, or ``sway``), rendered."""
     from solver.actor.scan_landmarks import read_scan_landmarks
     from solver.evaluation.render_scan import read_textured_obj
     from solver.evaluation.scan_animation import render_scan_frames, scan_expressions
@@ -182,7 +188,7 @@ def make_scan_clip(face: str, rig, weights, video: Path, true_csv: Path) -> None
     expr = scan_expressions(read_textured_obj(folder / "james.obj"),
                             read_scan_landmarks(folder / "james.ljson"), rig)
     frames = render_scan_frames(expr, cv2.imread(str(folder / "james.jpg")), weights,
-                                head_sway(len(weights), SCAN_DRIVEN[face]), SIZE, IOD, focal=SCAN_FOCAL)
+                                head_sway(len(weights), sway or SCAN_DRIVEN[face]), SIZE, IOD, focal=SCAN_FOCAL)
     write_landmarked_video(frames, video, SIZE, FPS, true_csv)
 
 
@@ -200,13 +206,41 @@ def make_clip(face: str, image, points, rig, weights, folder: Path) -> tuple[Pat
     return video, true_csv
 
 
+def turning_rest(rig, detectors: list[str], data: Path, prior: Path, folder: Path, peer_too: bool
+                 ) -> list[tuple[str, float, str, float, float]]:
+    """A rest that is not still: ``james_3d`` at rest (every weight 0) for :data:`TURNING_FRAMES`
+    frames while the head turns by :data:`TURNING_REST`. Per source: (name, mean |w| over every
+    shape and frame, the worst shape, its mean, the largest weight)."""
+    weights = np.zeros((TURNING_FRAMES, rig.n_shapes))
+    video, true_csv = folder / "james_turning.mp4", folder / "james_turning_true_landmarks.csv"
+    make_scan_clip("james_3d", rig, weights, video, true_csv, TURNING_REST)
+    rows = []
+    for det in detectors + (["mediapipe scores"] if peer_too else []):
+        W = peer(video, rig) if det == "mediapipe scores" else solve(det, video, true_csv, data, prior,
+                                                                       folder, rig.names)
+        per_shape = np.nanmean(np.abs(W), axis=0)
+        worst = int(np.nanargmax(per_shape))
+        rows.append((det, float(np.nanmean(per_shape)), rig.names[worst], float(per_shape[worst]),
+                     float(np.nanmax(W))))
+    return rows
+
+
+def turning_table(rows, markdown: bool) -> str:
+    title = (f"rest while the head turns (james_3d at rest, {TURNING_FRAMES} frames, ±{TURNING_REST[0]:g}° yaw, "
+             f"±{TURNING_REST[1]:g}° pitch, ±{TURNING_REST[2]:g}° roll; every true weight 0)")
+    head = ["source", "mean abs w", "worst shape (mean)", "max w"]
+    body = [[d, f"{m:.3f}", f"{w} {wm:.2f}", f"{mx:.2f}"] for d, m, w, wm, mx in rows]
+    return format_table(title, head, body, markdown)
+
+
 def solve(detector: str, video: Path, true_csv: Path, data: Path, prior: Path, folder: Path,
           names: list[str]) -> np.ndarray:
     """The user's solve of ``video`` with one detector; weights (T, N) over the rig's ``names``."""
     out = folder / f"{video.stem}_{detector.replace('+', '_')}.csv"
     extra: list[str] = []
     if detector == "true":
-        jaw = ["--jaw-mode", "fixed"] if video.stem in SCAN_DRIVEN else []   # surface points, not the silhouette
+        # the scan's jaw-line points are surface points, not the silhouette
+        jaw = ["--jaw-mode", "fixed"] if video.stem in (*SCAN_DRIVEN, "james_turning") else []
         cli("solve", "--landmarks", true_csv, *rig_args(data), "--prior", prior, "--out", out, "--no-quality", *jaw)
         return read_solve_csv(out, names)
     if detector == "dlib+aam":
@@ -243,6 +277,11 @@ def table(title: str, rows: list[tuple[str, object]], markdown: bool) -> str:
         cells += [f"{s.false_max:.2f} / {s.false_mean:.3f} ({s.false_worst})", f"{s.error_3d:.3f}",
                   str(s.n_lost)]
         body.append(cells)
+    return format_table(title, head, body, markdown)
+
+
+def format_table(title: str, head: list[str], body: list[list[str]], markdown: bool) -> str:
+    """A titled table as Markdown or as aligned plain text."""
     if markdown:
         lines = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(c) + " |" for c in body]
@@ -364,6 +403,11 @@ def run(args) -> int:
                     scores.pop("mediapipe scores", None)
                 else:
                     log(f"{face}: MediaPipe blendshape scores ({time.perf_counter() - t0:.1f} s)")
+        turning = []
+        if args.turning:
+            t0 = time.perf_counter()
+            turning = turning_rest(rig, detectors, data, prior, folder, args.peer)
+            log(f"rest while the head turns ({time.perf_counter() - t0:.1f} s)")
         if args.sheet:
             write_sheet(Path(args.sheet), videos, truth, rig.names)
             log(f"wrote {args.sheet}")
@@ -387,6 +431,8 @@ def run(args) -> int:
             title = "true landmarks (no detector: the clip's own points as a landmark file): default solve"
         all_rows = rows + ([("all faces", mean_scores([s for _, s in rows]))] if len(rows) > 1 else [])
         print(table(title, all_rows, args.markdown))
+    if turning:
+        print(turning_table(turning, args.markdown))
     if args.labels:
         from check_labels import check_all  # the sibling script
 
@@ -407,6 +453,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="driven: only the take's blink, smile, jaw and brow channels (every other shape "
                          "0, so any weight on it is false); full: every channel the clip can show, the "
                          "smiles with their real companions")
+    ap.add_argument("--no-turning", dest="turning", action="store_false",
+                    help="skip the rest clip whose head turns (james_3d at rest, TURNING_REST)")
     ap.add_argument("--keep", help="keep the clips, the prior and the solves in this folder")
     ap.add_argument("--sheet", help="also write a PNG contact sheet of the clips (neutral, blink, smile, jaw, brow frames)")
     return run(ap.parse_args(argv))
