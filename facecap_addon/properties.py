@@ -22,10 +22,11 @@ ENUM_ITEMS = {
                                              "for NON-COMMERCIAL use only; choose its file in the preferences"),
     ],
     "jaw_mode": [
-        ("fixed", "Fixed Vertices", "Jaw landmarks on fixed vertices"),
+        ("fixed", "Fixed Vertices", "Jaw landmarks on fixed vertices (default: a turning head does "
+                                    "not read as an opening jaw)"),
         ("downweight", "Down-weighted", "Jaw landmarks count less (they slide on the silhouette)"),
         ("contour", "Silhouette", "Jaw landmarks move to the silhouette vertex nearest their point "
-                                  "(default; best on real video)"),
+                                  "(fits the jaw line closest, but the weights follow head turns)"),
     ],
     "prior_method": [
         ("facecap", "FaceCap Default", "Gaussian prior from the captures + a temporal term (chosen by "

@@ -9,7 +9,7 @@ table, :data:`solver.options.OPTIONS`, so a field added here appears everywhere 
 
 >>> s = CaptureSettings(prior_method="ridge", prior_lambda=20.0)
 >>> s.jaw_mode, s.landmark_measurement_noise
-('contour', 1.5)
+('fixed', 1.5)
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ class TrackerSettings:
         from fixed vertices), with weight ``jaw_weight`` and left out of PnP ("downweight"), or moved
         each frame to the silhouette vertex of their strip ("contour", as eos does; best on real
         video: on single_face.mp4 the solved silhouette came 27 % closer to dlib's jaw line,
-        ``benchmarks/bench_jawline.py``). :class:`CaptureSettings` defaults to "contour".
+        ``benchmarks/bench_jawline.py``; yet its weights follow the head's turns, see
+        :class:`CaptureSettings`).
     jaw_weight : float, default 1.0
         Weight of the jaw landmarks in the fits in "downweight" and "contour" modes.
     contour_passes : int, default 1
@@ -183,10 +184,16 @@ class CaptureSettings(TrackerSettings):
 
     Parameters
     ----------
-    jaw_mode : {"fixed", "downweight", "contour"}, default "contour"
+    jaw_mode : {"fixed", "downweight", "contour"}, default "fixed"
         Jaw-line landmarks 0–16 on fixed vertices, down-weighted, or following the face's
-        silhouette. As in :class:`TrackerSettings`, but defaulting to "contour": a capture session
-        solves real footage, whose jaw landmarks follow the silhouette (``benchmarks/bench_jawline.py``).
+        silhouette, as in :class:`TrackerSettings`. "fixed" gives the better weights with the real
+        detector in the loop (``benchmarks/bench_real.py``, five faces, "contour" → "fixed"): 3D
+        error 0.099 → 0.097 cm (MediaPipe), 0.125 → 0.117 (dlib), 0.079 → 0.074 (dlib + AAM), jaw
+        peak 0.87 → 0.90 / 0.80 → 0.86; and a rest whose head turns ±25° no longer opens the jaw
+        (MediaPipe mean |w| 0.081 → 0.054, jawOpen 0.29 gone; dlib 0.081 → 0.076). The cost:
+        MediaPipe's smile and brow peaks 0.52 → 0.49 and 0.74 → 0.71. "contour" fits the detected
+        jaw line more closely (``benchmarks/bench_jawline.py``), but the weights it gives move with
+        the head.
     detector : {"mediapipe", "dlib"}, default "mediapipe"
         Landmark source when the take is a video: MediaPipe Face Mesh mapped to the 68 iBUG points
         (Apache-2.0, bundled in the extension) or dlib's 68-point ERT (the paper's; its model is
@@ -237,7 +244,7 @@ class CaptureSettings(TrackerSettings):
         neutral (marked neutral frames then only go to actor calibration).
     """
 
-    jaw_mode: str = "contour"
+    jaw_mode: str = "fixed"
     detector: str = "mediapipe"
     prior_method: str = "facecap"
     prior_lambda: float | None = None
