@@ -24,7 +24,8 @@ image plane, and the mouth opens by stretching the lips. Here the scan itself is
 
 Hand-written because no library carries blendshapes onto a differently meshed surface; the fit is
 a similarity (:func:`solver.geometry.align.umeyama`) and SciPy's ``RBFInterpolator`` and
-``cKDTree``. The projection is orthographic, like :func:`~solver.evaluation.render_scan.scan_photo`.
+``cKDTree``. The projection is a pinhole of a given focal length (``bench_real.py``'s
+``james_3d``: 640 px) or orthographic, like :func:`~solver.evaluation.render_scan.scan_photo`.
 """
 
 from __future__ import annotations
@@ -120,14 +121,16 @@ def render_scan_frames(expr: ScanExpressions, texture: np.ndarray, weights: np.n
                        ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """``(frame BGR uint8, landmarks (68, 2))`` per row of ``weights`` (T, N): the scan at those
     weights, turned by ``head_ypr`` (T, 3) radians (yaw, pitch, roll; None: still) about a point
-    :data:`PIVOT_DEPTH` behind the eyes, framed by :func:`~solver.evaluation.render_scan.scan_view` and seen through a pinhole of
-    ``focal`` pixels (None: orthographic)."""
+    :data:`PIVOT_DEPTH` behind the eyes, framed by :func:`~solver.evaluation.render_scan.scan_view`
+    and seen through a pinhole of ``focal`` pixels (None: orthographic)."""
     from .synth_video import darken_open_mouth, eye_gaps, inner_lip_gap, lid_colours, shade_closed_eyelids
 
     W = np.asarray(weights, np.float64)
     if W.ndim != 2 or W.shape[1] != len(expr.names):
         raise FacecapError(f"weights must be (T, {len(expr.names)}), got {W.shape}")
     head = np.zeros((len(W), 3)) if head_ypr is None else np.asarray(head_ypr, np.float64)
+    if head.shape != (len(W), 3):
+        raise FacecapError(f"head_ypr must be ({len(W)}, 3) yaw, pitch, roll per frame, got {head.shape}")
     L = expr.landmarks
     level, scale, rest_centre = scan_view(L, size, iod)
     pivot = 0.5 * (L[36] + L[45]) - level.T @ np.array([0.0, 0.0, PIVOT_DEPTH * np.linalg.norm(L[45] - L[36])])

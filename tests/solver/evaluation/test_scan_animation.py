@@ -71,3 +71,16 @@ def test_the_pinhole_magnifies_what_is_nearer_and_keeps_the_centre():
     pin = project(pts, np.eye(3), 50.0, np.zeros(3), (101, 101), focal=500.0)   # camera 10 units away
     np.testing.assert_allclose(pin[:2], ortho[:2])        # at the centre's depth: the same scale
     np.testing.assert_allclose(pin[2, 0] - 50.0, 50.0 * 10.0 / 8.0)   # 2 units nearer: × 10 / 8
+
+
+@pytest.mark.shared_data
+def test_frames_need_one_head_pose_per_row_of_weights(ict_rig):
+    from solver.errors import FacecapError
+
+    mesh, lm, _, _ = _skin_scan(ict_rig)
+    expr = scan_expressions(mesh, lm, ict_rig)
+    with pytest.raises(FacecapError, match="head_ypr must be"):
+        next(render_scan_frames(expr, np.zeros((4, 4, 3), np.uint8), np.zeros((3, ict_rig.n_shapes)),
+                                np.zeros((2, 3))))
+    with pytest.raises(FacecapError, match="weights must be"):
+        next(render_scan_frames(expr, np.zeros((4, 4, 3), np.uint8), np.zeros((3, 5))))
