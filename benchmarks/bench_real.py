@@ -94,6 +94,7 @@ SCAN_DRIVEN = {"james_3d": (12.0, 6.0, 3.0)}
 #: ``james_3d`` turns (yaw, pitch, roll amplitudes, degrees), and its length (frames)
 TURNING_REST = (25.0, 12.0, 5.0)
 TURNING_FRAMES = 180
+TURNING_CLIP = "james_turning"
 #: their camera's focal length (pixels): a webcam's ≈ 53° across the 640 px width, not the
 #: solver's guess for an uncalibrated video (1.2 × 640 = 768 px)
 SCAN_FOCAL = 640.0
@@ -212,7 +213,7 @@ def turning_rest(rig, detectors: list[str], data: Path, prior: Path, folder: Pat
     frames while the head turns by :data:`TURNING_REST`. Per source: (name, mean |w| over every
     shape and frame, the worst shape, its mean, the largest weight)."""
     weights = np.zeros((TURNING_FRAMES, rig.n_shapes))
-    video, true_csv = folder / "james_turning.mp4", folder / "james_turning_true_landmarks.csv"
+    video, true_csv = folder / f"{TURNING_CLIP}.mp4", folder / f"{TURNING_CLIP}_true_landmarks.csv"
     make_scan_clip("james_3d", rig, weights, video, true_csv, TURNING_REST)
     rows = []
     for det in detectors + (["mediapipe scores"] if peer_too else []):
@@ -240,7 +241,7 @@ def solve(detector: str, video: Path, true_csv: Path, data: Path, prior: Path, f
     extra: list[str] = []
     if detector == "true":
         # the scan's jaw-line points are surface points, not the silhouette
-        jaw = ["--jaw-mode", "fixed"] if video.stem in (*SCAN_DRIVEN, "james_turning") else []
+        jaw = ["--jaw-mode", "fixed"] if video.stem in (*SCAN_DRIVEN, TURNING_CLIP) else []
         cli("solve", "--landmarks", true_csv, *rig_args(data), "--prior", prior, "--out", out, "--no-quality", *jaw)
         return read_solve_csv(out, names)
     if detector == "dlib+aam":
