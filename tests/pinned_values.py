@@ -18,9 +18,11 @@ ATOL = 2e-10
 # ... and to this with other numpy/scipy/OpenCV releases (the Blender version matrix: numpy 2.5,
 # scipy 1.18 and OpenCV 5.1 round differently, up to 4e-7 in one solve; neutral calibration's two
 # passes, the second on landmark offsets averaged by a mean shift over the rest frames, carry that
-# to 3.4e-5 in the weights and 6.1e-5 in the batch's float32 keys), still far below any change of
-# behaviour (a changed default or algorithm moves these values by 1e-3 or more).
-ATOL_OTHER_LIBRARIES = 1e-4
+# to 3.4e-5 in the weights and 6.1e-5 in the batch's float32 keys; with the jaw line on fixed
+# vertices 1.1e-4 in one of solve_default_prior's 360 values), still far below any change of
+# behaviour (a changed default or algorithm moves these values by 1e-3 or more: the jaw default's
+# change moved them by 0.06-0.24).
+ATOL_OTHER_LIBRARIES = 5e-4
 ENVIRONMENT_KEY = "_environment"
 
 
