@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import FacecapError
 from ..fileio import atomic_write_bytes
-from ..geometry.meshes import connected_components, polygon_edges, triangulate
+from ..geometry.meshes import components_holding, polygon_edges, triangulate
 from ..landmarks.video import open_video
 
 # Landmark groups drawn in the overlay: (first, last, closed, BGR colour)
@@ -153,8 +153,7 @@ def face_part(rig, edges: np.ndarray) -> np.ndarray:
     lv = rig.landmark_vertices
     if lv is None or len(edges) == 0:
         return edges
-    label = connected_components(triangulate(rig.face_indices, rig.face_offsets), rig.n_vertices)
-    keep = np.isin(label, label[np.asarray(lv)])
+    keep = components_holding(triangulate(rig.face_indices, rig.face_offsets), rig.n_vertices, lv)
     return edges[keep[edges[:, 0]] & keep[edges[:, 1]]]
 
 

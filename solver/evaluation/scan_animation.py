@@ -66,18 +66,10 @@ class ScanExpressions:
 def skin_vertices(rig) -> np.ndarray:
     """Indices of the rig's vertices in the connected part of its mesh that holds its landmark
     vertices (the skin: face, head, neck; not separate eyeballs, teeth or mouth socket)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from ..geometry.meshes import components_holding, triangulate
 
-    rows, cols = [], []
-    for poly in rig.faces():
-        rows.append(poly)
-        cols.append(np.roll(poly, 1))
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r)), (r, c)), shape=(rig.n_vertices, rig.n_vertices))
-    _, labels = connected_components(graph, directed=False)
-    keep = np.unique(labels[np.asarray(rig.landmark_vertices)])
-    return np.flatnonzero(np.isin(labels, keep))
+    tris = triangulate(rig.face_indices, rig.face_offsets)
+    return np.flatnonzero(components_holding(tris, rig.n_vertices, rig.landmark_vertices))
 
 
 def scan_expressions(mesh: TexturedMesh, landmarks3d: np.ndarray, rig,

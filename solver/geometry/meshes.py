@@ -69,6 +69,13 @@ def connected_components(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     return _cc(vertex_adjacency(tris, n_vertices), directed=False)[1]
 
 
+def components_holding(tris: np.ndarray, n_vertices: int, vertices) -> np.ndarray:
+    """Mask (V,) of the vertices in the connected parts of the mesh that hold any of ``vertices``
+    (for a rig's landmark vertices: its skin, not separate eyeballs, teeth or mouth socket)."""
+    label = connected_components(tris, n_vertices)
+    return np.isin(label, label[np.asarray(vertices)])
+
+
 def boundary_vertex_mask(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     """True for vertices on an edge used by one triangle only (the rim of an open surface)."""
     edges, counts = unique_edges(tris)
