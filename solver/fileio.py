@@ -436,8 +436,9 @@ def _signals_held() -> Iterator[None]:
 @contextmanager
 def interrupts_as_exceptions() -> Iterator[None]:
     """Inside the block Ctrl-C raises ``KeyboardInterrupt`` and SIGTERM raises :class:`Terminated`,
-    so atomic writers remove their temporary files and old outputs stay intact. Outside the main
-    thread (where Python cannot set handlers) the block runs unchanged."""
+    so atomic writers remove their temporary files and old outputs stay intact; one that the code it
+    landed in wrapped into another exception leaves the block as itself (:func:`interrupt_behind`).
+    Outside the main thread (where Python cannot set handlers) the block runs unchanged."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -453,6 +454,11 @@ def interrupts_as_exceptions() -> Iterator[None]:
         return
     try:
         yield
+    except Exception as exc:
+        interrupt = interrupt_behind(exc)
+        if interrupt is None:
+            raise
+        raise type(interrupt)() from None    # a fresh one: the caught one is in this chain
     finally:
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)
@@ -471,6 +477,19 @@ def release_after_interrupt() -> None:
 
     sys.unraisablehook = lambda unraisable: None
     gc.collect()
+
+
+def interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The ``KeyboardInterrupt`` (or :class:`Terminated`) ``exc`` is, or was raised from or while
+    handling, else None. A signal can land in code that wraps what it raises: Ctrl-C during an import
+    whose class body runs ``__set_name__`` comes out as a ``RuntimeError`` caused by the interrupt."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def exit_code(exc: KeyboardInterrupt) -> int:

@@ -208,3 +208,34 @@ def test_solve_keeps_the_old_output_when_a_sidecar_fails(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert main(argv) == 0
     assert {"w.csv", "w.quality.csv", "w.quality.png"} <= {p.name for p in d.iterdir()}
+
+
+def test_an_interrupt_wrapped_by_the_code_it_landed_in_is_still_an_interrupt(monkeypatch, capsys):
+    """Ctrl-C during an import whose class body runs ``__set_name__`` comes out as a RuntimeError
+    raised from the KeyboardInterrupt (seen in ``landmarks`` while MediaPipe loaded matplotlib): it
+    leaves :func:`interrupts_as_exceptions` as the interrupt, so the command stops as interrupted,
+    exit 143 / 130, with no traceback; any other error still surfaces."""
+    from solver import cli
+    from solver.commands import aam_cmd
+    from solver.fileio import interrupt_behind
+
+    def wrapped(_args):
+        try:
+            raise Terminated()
+        except KeyboardInterrupt as exc:
+            raise RuntimeError("Error calling __set_name__") from exc
+
+    assert interrupt_behind(RuntimeError("x")) is None
+    with pytest.raises(Terminated):
+        with interrupts_as_exceptions():
+            wrapped(None)
+    monkeypatch.setattr(aam_cmd, "run", wrapped)
+    assert cli.main(["train-aam", "--video", "v.mp4", "--landmarks", "l.csv", "--out", "a.npz"]) == 143
+    assert capsys.readouterr().err.strip() == "terminated"
+
+    def plain(_args):
+        raise RuntimeError("a real bug")
+
+    monkeypatch.setattr(aam_cmd, "run", plain)
+    with pytest.raises(RuntimeError, match="a real bug"):
+        cli.main(["train-aam", "--video", "v.mp4", "--landmarks", "l.csv", "--out", "a.npz"])
