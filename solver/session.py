@@ -161,7 +161,7 @@ class CaptureSession:
 
         t0 = _time.perf_counter()
         prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
-        closed = closed_levels(first.landmarks, first.lost)   # how far this detector shuts these eyes
+        closed = closed_levels(first.landmarks, first.lost, first.times)   # how far this detector shuts these eyes
         tracked = ~first.lost
         measured = network_targets(take.scores, rig.names) if settings.uses_network_scores else None
         if take.neutral_frames is not None:

@@ -91,6 +91,15 @@ MIN_CONFIDENCE = 0.2
 BLINK_EAR_RATIO = 0.55
 #: :func:`blink_frames`: frames this close (seconds) to a shut eye are held too (2 frames at 30 fps)
 BLINK_MARGIN_SECONDS = 0.07
+#: :func:`blinks`: the longest run of narrowed lids (seconds) that counts as a blink. Spontaneous
+#: blinks last 0.1–0.4 s (bench_real's true blinks: 1–13 frames at 30 fps); a longer narrowing is
+#: a look down (the upper lid follows the eye: ICT's eyeLookDown at 0.8 leaves 0.45 of the rest's
+#: aspect ratio), a smile's squint (MediaPipe's james tracks: runs of 18–37 frames) or eyes held
+#: shut, which :data:`SURELY_SHUT_RATIO` still catches.
+BLINK_MAX_SECONDS = 0.5
+#: :func:`blinks`: lids narrowed below this fraction of the take's median are shut however long
+#: they stay so (a look down leaves more: ICT's full eyeLookDown 0.4, a real one ~0.6).
+SURELY_SHUT_RATIO = 0.3
 EYELOOK_SHAPES = ("eyeLookUpRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight",
                   "eyeLookUpLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft")
 
@@ -528,6 +537,37 @@ def shut_eyes(ear: np.ndarray) -> np.ndarray:
     return shut
 
 
+def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK_MAX_SECONDS) -> np.ndarray:
+    """(T, 2) True where an eye blinks or is surely shut: the frames of :func:`shut_eyes` whose run
+    of shut frames lasts at most ``max_seconds``, and any frame below :data:`SURELY_SHUT_RATIO` of
+    its take's median aspect ratio. ``times`` None: every shut frame (no durations known).
+
+    Why: a blink and a look down both narrow the lids, but only a blink is brief. A one-off probe:
+    the rig's own lid points at eyeLookDown 0.8 and 0.5 for 40 frames each (the james scan moved by
+    ICT, its true landmarks) with irises placed at that gaze, solved by ``solve --landmarks``.
+    Counted as blinks, those looks held the gaze (eyeLookDown read 0.51 at 0.8) and set the take's
+    shut level (:func:`solver.tracking.lids.closed_levels`), so the lids read eyeBlink 0.91 / 0.64;
+    with only brief runs: eyeLookDown 0.98 / 0.68, eyeBlink 0.75 / 0.49 (the lids' share of a look
+    down is still read as a blink as well: ICT's eyeLookDown lowers the lid itself). On
+    ``benchmarks/bench_real.py``'s cached tracks every score was unchanged (MediaPipe and dlib).
+    """
+    ear = np.asarray(ear, np.float64)
+    shut = shut_eyes(ear)
+    if times is None:
+        return shut
+    t = np.asarray(times, np.float64)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    out = np.zeros_like(shut)
+    with np.errstate(invalid="ignore"):
+        surely = ear < SURELY_SHUT_RATIO * np.nanmedian(ear, axis=0)
+    for e in range(shut.shape[1]):
+        edges = np.diff(np.r_[0, shut[:, e].astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            if t[b - 1] - t[a] + step <= max_seconds + 1e-9:
+                out[a:b, e] = True
+    return out | (shut & surely)
+
+
 def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
                  margin_seconds: float = BLINK_MARGIN_SECONDS) -> np.ndarray | None:
     """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
@@ -537,14 +577,15 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
 
     An eye counts as shut below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below
     :data:`BLINK_EAR_RATIO` of its take's median aspect ratio (a blink is a relative drop, eyes
-    differ), and every frame within ``margin_seconds`` of a shut frame, both ways, is held too
+    differ) for no longer than a blink lasts, or when surely shut (:func:`blinks`: a held look
+    down narrows the lids as much, and its iris must be read), and every frame within ``margin_seconds`` of a shut frame, both ways, is held too
     (the lids take 2–3 frames at 30 fps to close and to open). Gaze is solved for whole takes
     (:func:`apply_gaze`), so both sides are known. None without landmarks.
     """
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = shut_eyes(ear)
+    shut = blinks(ear, times)
     t = np.asarray(times, np.float64)
     held = shut.copy()
     for e in range(2):

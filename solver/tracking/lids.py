@@ -125,24 +125,27 @@ class MeasuredTerm:
         return float(E), g, H
 
 
-def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray | None = None
+                  ) -> np.ndarray | None:
     """(2,) each eye's aspect ratio at the take's own fullest blinks: the median over its blinks
-    (runs of shut frames, :func:`solver.tracking.gaze.shut_eyes`) of each blink's smallest ratio;
-    NaN for an eye that never shuts; None without landmarks.
+    (runs of shut frames, :func:`solver.tracking.gaze.blinks`: with ``times``, only runs short
+    enough to be blinks, and eyes held surely shut) of each blink's smallest ratio; NaN for an eye
+    that never shuts; None without landmarks.
 
     Why: detectors close a shut eye only part of the way. On ``benchmarks/bench_real.py``'s clips
     their lid points follow 34–89 % of the true lid travel (a one-off check against the warp's true
     points), so a full blink read against the rig's shut lid peaked at 0.77 (MediaPipe) / 0.51
     (dlib) of the truth, and ``single_face.mp4``'s shut eyes at 0.65–0.70. The take's blinks show
     how far this detector closes this performer's eye; :func:`lid_targets` counts that as shut.
-    A take without a blink keeps the rig's closure, so a squint is never stretched into a blink.
+    A take without a blink keeps the rig's closure, so a squint is never stretched into a blink,
+    and a held look down (as narrow as a detector's blink) is not taken for one.
     """
-    from .gaze import eye_openness, shut_eyes
+    from .gaze import blinks, eye_openness
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = shut_eyes(ear)
+    shut = blinks(ear, times)
     out = np.full(2, np.nan)
     for e in range(2):
         edges = np.diff(np.r_[0, shut[:, e].astype(np.int8), 0])
@@ -150,3 +153,4 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray 
         if len(starts):
             out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in zip(starts, ends)]))
     return out
+

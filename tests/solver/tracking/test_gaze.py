@@ -379,3 +379,37 @@ def test_a_calibrated_rest_pitched_by_the_rigs_nose_does_not_read_as_eyes_lookin
     np.testing.assert_allclose(np.degrees(measured.gaze[17:20, :, 0]), 20, atol=3)   # looks still read
     head = np.degrees(measured.head_ypr()[:12, 1]).mean(), np.degrees(unturned.head_ypr()[:12, 1]).mean()
     assert abs(head[0]) < abs(head[1]) - 2.0           # the head's pitch is the performer's, nearer 0
+
+
+def test_a_held_look_down_is_no_blink_but_eyes_held_shut_are():
+    """Lids narrowed for longer than a blink lasts are a look down (or a squint): the gaze reads
+    its iris and the take's shut level ignores it; lids surely shut stay shut however long, and a
+    brief dip is a blink (:func:`~solver.tracking.gaze.blinks`)."""
+    from solver.tracking.gaze import BLINK_MAX_SECONDS, blink_frames, blinks, eye_openness
+    from solver.tracking.lids import closed_levels
+
+    T = 150                                   # mostly open: the take's median is the open eye
+    times = np.arange(T) / 30.0
+    pts = np.tile(face_landmarks()[None, :, :2], (T, 1, 1)).astype(np.float64)
+    squeeze = np.ones(T)
+    squeeze[10:13] = [0.35, 0.1, 0.35]        # a blink, 0.1 s
+    squeeze[30:60] = 0.45                     # a look down held 1 s: narrower than the blink rule
+    squeeze[90:110] = 0.15                    # eyes held shut 0.7 s
+    for k in range(T):
+        for eye in (np.arange(36, 42), np.arange(42, 48)):
+            centre = pts[k, eye, 1].mean()
+            pts[k, eye, 1] = centre + squeeze[k] * (pts[k, eye, 1] - centre)
+    lost = np.zeros(T, bool)
+    ear = eye_openness(pts, lost)
+    b = blinks(ear, times)
+    assert b[10:13].all() and not b[30:60].any() and b[90:110].all()
+    assert not b[:10].any() and not b[13:30].any() and not b[60:90].any() and not b[110:].any()
+    assert blinks(ear, None)[30:60].all()                # without times: every narrowed frame
+    b_short = blinks(ear, times, max_seconds=0.05)        # too long for that: only its surely shut frame
+    assert not b_short[[10, 12]].any() and b_short[11].all()
+    assert BLINK_MAX_SECONDS < 30 / 30.0
+    held = blink_frames(pts, lost, times)
+    assert not held[32:58].any() and held[11].all()      # the look's iris is read, the blink's not
+    levels = closed_levels(pts, lost, times)              # the shut level: the blink and the shut eyes
+    np.testing.assert_allclose(levels, np.median([ear[11], ear[95]], axis=0), rtol=1e-9)
+    assert (closed_levels(pts, lost) <= ear[35] + 1e-12).all()   # no times: the look counted too
