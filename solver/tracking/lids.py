@@ -154,3 +154,70 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
             out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in zip(starts, ends)]))
     return out
 
+
+
+def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``(changes (2, len(columns)), rest (2,))``: each eye's aspect ratio at rest and how each of
+    ``columns``' shapes at 1 changes it, read from the rig's lid points (rest: its landmark
+    vertices plus ``landmark_offsets``) seen from the front (the head's x, y)."""
+    idx = np.asarray(rig.landmark_vertices)
+    rest = rig.neutral[idx].astype(np.float64)
+    if landmark_offsets is not None:
+        rest = rest + np.asarray(landmark_offsets, np.float64).reshape(68, 3)
+    out, ratios = np.zeros((2, len(columns))), np.zeros(2)
+    for e, pts in enumerate(EYE_POINTS):
+        r = ratios[e] = eye_aspect_ratio(rest[pts, :2])
+        for k, c in enumerate(columns):
+            out[e, k] = eye_aspect_ratio(rest[pts, :2] + rig.deltas[c][idx[pts], :2]) - r
+    return out, ratios
+
+
+def sustained(values: np.ndarray, frames: int) -> np.ndarray:
+    """(T, C) ``values`` without their peaks shorter than ``frames``: a grey opening over time
+    (SciPy's ``grey_opening``: the running minimum, then the running maximum, per column)."""
+    from scipy.ndimage import grey_opening
+
+    v = np.asarray(values, np.float64)
+    if frames <= 1 or len(v) == 0:
+        return v.copy()
+    return grey_opening(v, size=(int(frames), 1), mode="nearest")
+
+
+def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],
+                         landmark_offsets: np.ndarray | None = None, brief: int = 1) -> None:
+    """Make each eye's eyeBlink (eyeWide) the closure (widening) of its lids *beyond* what its
+    eyeLook weights already make in the rig, in place: ``(b − l) / (1 − l)`` with ``b`` the fit's
+    eyeBlink and ``l`` the look's own closure in eyeBlink units — a look that narrows the lids as
+    far as they are seen to narrow leaves no blink, and eyes shut (``b`` = 1) stay shut.
+
+    Why: the fit reads each eye's opening from its lids (:func:`lid_targets`) and puts all of its
+    narrowing into eyeBlink; the gaze then writes the eyeLook shapes, which in a rig move the lids
+    too (ICT's eyeLookDown lowers the upper lid 0.63 cm, its eyeBlink 0.77), so a look down was
+    lowered twice: with the rig's own lids at eyeLookDown 0.8 and 0.5 and irises placed at that gaze,
+    eyeBlink 0.75 / 0.49 on top of eyeLookDown 0.98 / 0.68, the rig's eye 0.24 / 0.17 cm open where
+    the truth's is 0.50 / 0.63; with this, eyeBlink 0.00 and 0.41 / 0.54 cm (a one-off probe). In
+    Live Link Face's ARKit takes a look down comes with little eyeBlink (median 0.14–0.31 at
+    eyeLookDown 0.3–0.5, alex_rom_3/4), and a blink is a blink at any gaze.
+
+    ``l`` is linear in the shapes' aspect-ratio changes (:func:`lid_coefficients`), from the
+    eyeLook weights held longer than ``brief`` frames (:func:`sustained`): during a blink the
+    detected iris sinks under the closing lid and reads as a brief look down.
+    """
+    blink, wide = blink_columns(rig.names), wide_columns(rig.names)
+    if blink is None or not look_columns:
+        return
+    own = [blink[0], blink[1]] + ([wide[0], wide[1]] if wide is not None else [])
+    k, _ = lid_coefficients(rig, own + list(look_columns), landmark_offsets)
+    look = sustained(weights[:, look_columns], brief)                       # (T, C)
+    for e in range(2):
+        kb, kw = k[e, e], (k[e, 2 + e] if wide is not None else 0.0)
+        change = look @ k[e, len(own):]                                     # the look's ratio change
+        if kb < 0:
+            shut = np.clip(change / kb, 0.0, 0.95)                          # its closure, blink units
+            b = weights[:, blink[e]]
+            weights[:, blink[e]] = np.clip((b - shut) / (1.0 - shut), 0.0, 1.0)
+        if wide is not None and kw > 0:
+            opened = np.clip(change / kw, 0.0, 0.95)                        # its widening, wide units
+            w = weights[:, wide[e]]
+            weights[:, wide[e]] = np.clip((w - opened) / (1.0 - opened), 0.0, 1.0)

@@ -413,3 +413,58 @@ def test_a_held_look_down_is_no_blink_but_eyes_held_shut_are():
     levels = closed_levels(pts, lost, times)              # the shut level: the blink and the shut eyes
     np.testing.assert_allclose(levels, np.median([ear[11], ear[95]], axis=0), rtol=1e-9)
     assert (closed_levels(pts, lost) <= ear[35] + 1e-12).all()   # no times: the look counted too
+
+
+def _lid_look_rig() -> Rig:
+    """The drawn face with eyeBlink (upper lid onto the lower) and ICT-like eyeLooks: eyeLookDown
+    lowers the upper lid by 60 % of a blink and the lower lid a little; the other looks barely
+    move the lids."""
+    L = face_landmarks()
+    names = ["jawOpen", "eyeBlink_R", "eyeBlink_L", "eyeLookUp_L", "eyeLookDown_L", "eyeLookIn_L",
+             "eyeLookOut_L", "eyeLookUp_R", "eyeLookDown_R", "eyeLookIn_R", "eyeLookOut_R"]
+    col = {n: i for i, n in enumerate(names)}
+    D = np.zeros((len(names), 68, 3))
+    D[0, 48:68, 1] = -1.0
+    for side, first in (("R", 36), ("L", 42)):
+        for u, lo in ((first + 1, first + 5), (first + 2, first + 4)):
+            gap = L[lo, 1] - L[u, 1]
+            D[col[f"eyeBlink_{side}"], u, 1] = gap
+            D[col[f"eyeLookDown_{side}"], u, 1] = 0.6 * gap
+            D[col[f"eyeLookDown_{side}"], lo, 1] = 0.1 * gap
+            D[col[f"eyeLookUp_{side}"], u, 1] = -0.2 * gap
+        for look in ("In", "Out"):
+            D[col[f"eyeLook{look}_{side}"], first + 1: first + 6, 0] = 0.02
+    return Rig(L, D, names, landmark_vertices=np.arange(68))
+
+
+def test_a_held_look_down_solves_as_a_look_not_a_blink():
+    """A performer looks down 20° for a second; the upper lids follow the eyes (the rig's own
+    eyeLookDown at that angle). The gaze reads the look, and the blink is only what the lids close
+    beyond it: none (before :func:`~solver.tracking.lids.lids_beyond_the_look`: eyeBlink 0.31 on
+    top of the look, the lid lowered twice)."""
+    from solver.tracking.gaze import EYELOOK_FULL_DEG
+    from tests.solver.synthetic_eyes import _project, eyeball_centres, gaze_direction, head_pose
+
+    rig = _lid_look_rig()
+    col = {n: i for i, n in enumerate(rig.names)}
+    rvec, tvec = head_pose()
+    camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], *SIZE)
+    pitch = [0.0] * 30 + [20.0] * 30 + [0.0] * 30
+    down = np.array(pitch) / EYELOOK_FULL_DEG[1]
+    centres = eyeball_centres(face_landmarks())
+    pts, eyes = [], {}
+    for k, p in enumerate(pitch):
+        w = np.zeros(rig.n_shapes)
+        w[[col["eyeLookDown_L"], col["eyeLookDown_R"]]] = down[k]
+        pts.append(_project(rig.neutral + np.tensordot(w, rig.deltas, 1), rvec, tvec))
+        g = gaze_direction(0.0, p)
+        iris = _project(centres + 1.0 * g, rvec, tvec)
+        eyes[k] = np.c_[iris, np.ones(2)]
+    take = TakeSource.from_arrays(np.array(pts), np.arange(len(pitch)) / 30.0, image_size=SIZE)
+    take.eyes = eyes
+    result = CaptureSession(rig, camera, None, CaptureSettings(prior_method="ridge", jaw_mode="fixed")).run(take)
+    W = result.weights
+    looking = slice(40, 58)
+    assert (W[looking, col["eyeLookDown_L"]] > 0.4).all() and (W[looking, col["eyeLookDown_R"]] > 0.4).all()
+    assert W[looking, col["eyeBlink_L"]].max() < 0.1 and W[looking, col["eyeBlink_R"]].max() < 0.1
+    assert W[:25, col["eyeBlink_L"]].max() < 0.05                   # the rest stays open

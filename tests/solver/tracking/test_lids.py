@@ -131,3 +131,59 @@ def test_the_same_opening_reads_eye_wide_and_a_closing_lid_holds_it_at_zero():
     closing = project(N + 0.6 * (D[0] + D[1]), RVEC, T_FRONT, CAMERA.K)
     got = dict(lid_targets(N, D, (0, 1), closing, RVEC, T_FRONT, CAMERA.K, wide=wide))
     assert got[5] == 0.0 and got[6] == 0.0 and got[0] == pytest.approx(0.6, abs=0.03)
+
+
+def look_rig() -> Rig:
+    """:func:`lid_rig`'s blinks plus eyeLookDown, which, as ICT's does, lowers the upper lid by 60 %
+    of a blink and the lower lid a little."""
+    base = lid_rig()
+    L = base.neutral
+    names = list(base.names) + ["eyeLookDownRight", "eyeLookDownLeft"]
+    D = np.concatenate([base.deltas, np.zeros((2, 68, 3))])
+    for e, (upper, lower) in enumerate([((37, 38), (41, 40)), ((43, 44), (47, 46))]):
+        for u, lo in zip(upper, lower):
+            D[len(base.names) + e, u, 1] = 0.6 * (L[lo, 1] - L[u, 1])
+            D[len(base.names) + e, lo, 1] = 0.1 * (L[lo, 1] - L[u, 1])
+    return Rig(L, D, names, landmark_vertices=np.arange(68))
+
+
+def test_a_look_down_leaves_the_blink_only_what_the_lids_close_beyond_it():
+    """The fit read a held look down's narrowed lids as a blink; once the gaze wrote eyeLookDown, the
+    blink is what the lids close beyond the look: none for the look alone, a shut eye stays shut,
+    and a brief look (a blink's sinking iris) takes nothing (:func:`lids_beyond_the_look`)."""
+    from solver.landmarks.eyes import EYE_POINTS, eye_aspect_ratio
+    from solver.tracking.lids import lid_coefficients, lids_beyond_the_look
+
+    rig = look_rig()
+    down = [5, 6]
+    k, rest = lid_coefficients(rig, [0, 1] + down)
+    look_closure = k[0, 2] / k[0, 0]                       # the look's closure in blink units
+    L = rig.neutral
+    narrowed = L + rig.deltas[down[0]]
+    r = eye_aspect_ratio(L[EYE_POINTS[0], :2])
+    assert rest[0] == pytest.approx(r)
+    assert k[0, 2] == pytest.approx(eye_aspect_ratio(narrowed[EYE_POINTS[0], :2]) - r)
+    assert 0.4 < look_closure < 0.7 and k[0, 3] == pytest.approx(0.0)   # the other eye's look: none
+    T = 60
+    W = np.zeros((T, rig.n_shapes))
+    W[10:40, down] = 1.0                                   # a look down held a second
+    W[10:40, :2] = look_closure                            # which the fit read as a blink
+    W[45:48, :2] = 1.0                                     # a blink ...
+    W[45:48, down] = 0.5                                   # ... whose iris sank for 3 frames
+    W[50:55, :2] = 0.3                                     # a third of a blink at rest
+    W[56:59, :2], W[56:59, down] = 0.6, 0.5                # a partial blink, its iris sinking
+    got = W.copy()
+    lids_beyond_the_look(got, rig, down, brief=16)
+    np.testing.assert_allclose(got[10:40, :2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(got[45:48, :2], 1.0)
+    np.testing.assert_allclose(got[50:55, :2], 0.3)
+    np.testing.assert_allclose(got[56:59, :2], 0.6)
+    np.testing.assert_array_equal(got[:, 2:], W[:, 2:])   # only the blinks change
+    partial = W.copy()
+    partial[20, :2] = 0.5 * (1 + look_closure)             # half-way shut beyond the look
+    lids_beyond_the_look(partial, rig, down, brief=16)
+    np.testing.assert_allclose(partial[20, :2], 0.5)
+    brief_look = W.copy()
+    lids_beyond_the_look(brief_look, rig, down, brief=1)   # no limit: the sinking iris takes a share
+    assert brief_look[45, 0] == pytest.approx(1.0) and brief_look[10, 0] == pytest.approx(0.0)
+    assert brief_look[57, 0] < 0.5
