@@ -227,13 +227,21 @@ class CaptureSession:
 
     def _gaze(self, result: TakeResult, take: TakeSource, settings: CaptureSettings) -> TakeResult:
         """With ``settings.gaze``: the take's gaze and eyeLook shapes from its iris centres
-        (:func:`solver.tracking.gaze.apply_gaze`; its time counts as solve time)."""
+        (:func:`solver.tracking.gaze.apply_gaze`), and then each eye's blink what its lids close
+        beyond the look (:func:`solver.tracking.lids.lids_beyond_the_look`); their time counts as
+        solve time."""
         if not settings.gaze:
             return result
-        from .tracking.gaze import apply_gaze
+        from .tracking.gaze import BLINK_MAX_SECONDS, apply_gaze, eyelook_columns
+        from .tracking.lids import lids_beyond_the_look
 
         t0 = _time.perf_counter()
-        warning = apply_gaze(result, take.eyes, result.actor_rig or self.rig, take.lens_frames)
+        rig = result.actor_rig or self.rig
+        warning = apply_gaze(result, take.eyes, rig, take.lens_frames)
+        looks = sorted(eyelook_columns(result.names))
+        if warning is None and result.gaze is not None and looks and list(rig.names) == list(result.names):
+            lids_beyond_the_look(result.weights, rig, looks, result.neutral_offsets,
+                                 int(round(BLINK_MAX_SECONDS * settings.fps)) + 1)
         result.solve_seconds += _time.perf_counter() - t0
         if warning and take.eyes is not None:   # a take with no eye data at all says nothing
             result.warnings.append(warning)

@@ -670,9 +670,4 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
             if not result.lost[k]:
                 for i, j in columns.items():
                     result.weights[k, i] = held[j]
-        if list(rig.names) == list(result.names):
-            from .lids import lids_beyond_the_look
-
-            lids_beyond_the_look(result.weights, rig, sorted(columns), result.neutral_offsets,
-                                 int(round(BLINK_MAX_SECONDS * fps)) + 1)
     return None
