@@ -241,7 +241,7 @@ class CaptureSession:
         looks = sorted(eyelook_columns(result.names))
         if warning is None and result.gaze is not None and looks and list(rig.names) == list(result.names):
             lids_beyond_the_look(result.weights, rig, looks, result.neutral_offsets,
-                                 round(BLINK_MAX_SECONDS * settings.fps) + 1)
+                                 round(BLINK_MAX_SECONDS * settings.fps) + 1, result.head_rotation)
         result.solve_seconds += _time.perf_counter() - t0
         if warning and take.eyes is not None:   # a take with no eye data at all says nothing
             result.warnings.append(warning)

@@ -578,8 +578,9 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
     An eye counts as shut below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below
     :data:`BLINK_EAR_RATIO` of its take's median aspect ratio (a blink is a relative drop, eyes
     differ) for no longer than a blink lasts, or when surely shut (:func:`blinks`: a held look
-    down narrows the lids as much, and its iris must be read), and every frame within ``margin_seconds`` of a shut frame, both ways, is held too
-    (the lids take 2–3 frames at 30 fps to close and to open). Gaze is solved for whole takes
+    down narrows the lids as much, and its iris must be read), and every frame within
+    ``margin_seconds`` of a shut frame, both ways, is held too (the lids take 2–3 frames at 30 fps
+    to close and to open). Gaze is solved for whole takes
     (:func:`apply_gaze`), so both sides are known. None without landmarks.
     """
     ear = eye_openness(landmarks, lost)

@@ -155,21 +155,24 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     return out
 
 
-
-def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | None = None,
+                     head_rotation: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(changes (2, len(columns)), rest (2,))``: each eye's aspect ratio at rest and how each of
-    ``columns``' shapes at 1 changes it, read from the rig's lid points (rest: its landmark
-    vertices plus ``landmark_offsets``) seen from the front (the head's x, y)."""
+    ``columns``' shapes at 1 changes it, read from the rig's six lid points (rest: its landmark
+    vertices plus ``landmark_offsets``) seen from in front of the face: along the rig's +z, turned
+    by ``head_rotation`` (the calibrated rest's, :func:`solver.fitting.neutral.rest_head_rotation`),
+    the frame the gaze's eyeball model uses (:class:`solver.tracking.gaze.EyeModel`)."""
     idx = np.asarray(rig.landmark_vertices)
     rest = rig.neutral[idx].astype(np.float64)
     if landmark_offsets is not None:
         rest = rest + np.asarray(landmark_offsets, np.float64).reshape(68, 3)
+    M = np.eye(3) if head_rotation is None else np.asarray(head_rotation, np.float64)
+    B = M.T[:, :2]                                 # the face's x and y axes in the rig's frame
     out, ratios = np.zeros((2, len(columns))), np.zeros(2)
     for e, pts in enumerate(EYE_POINTS):
-        r = ratios[e] = eye_aspect_ratio(rest[pts, :2])
+        r = ratios[e] = eye_aspect_ratio(rest[pts] @ B)
         for k, c in enumerate(columns):
-            out[e, k] = eye_aspect_ratio(rest[pts, :2] + rig.deltas[c][idx[pts], :2]) - r
+            out[e, k] = eye_aspect_ratio((rest[pts] + rig.deltas[c][idx[pts]]) @ B) - r
     return out, ratios
 
 
@@ -185,7 +188,8 @@ def sustained(values: np.ndarray, frames: int) -> np.ndarray:
 
 
 def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],
-                         landmark_offsets: np.ndarray | None = None, brief: int = 1) -> None:
+                         landmark_offsets: np.ndarray | None = None, brief: int = 1,
+                         head_rotation: np.ndarray | None = None) -> None:
     """Make each eye's eyeBlink (eyeWide) the closure (widening) of its lids *beyond* what its
     eyeLook weights already make in the rig, in place: ``(b − l) / (1 − l)`` with ``b`` the fit's
     eyeBlink and ``l`` the look's own closure in eyeBlink units — a look that narrows the lids as
@@ -202,13 +206,14 @@ def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],
 
     ``l`` is linear in the shapes' aspect-ratio changes (:func:`lid_coefficients`), from the
     eyeLook weights held longer than ``brief`` frames (:func:`sustained`): during a blink the
-    detected iris sinks under the closing lid and reads as a brief look down.
+    detected iris sinks under the closing lid and reads as a brief look down. ``head_rotation``:
+    the calibrated rest's turn, which says where in front of the face is (:func:`lid_coefficients`).
     """
     blink, wide = blink_columns(rig.names), wide_columns(rig.names)
     if blink is None or not look_columns:
         return
     own = [blink[0], blink[1]] + ([wide[0], wide[1]] if wide is not None else [])
-    k, _ = lid_coefficients(rig, own + list(look_columns), landmark_offsets)
+    k, _ = lid_coefficients(rig, own + list(look_columns), landmark_offsets, head_rotation)
     look = sustained(weights[:, look_columns], brief)                       # (T, C)
     for e in range(2):
         kb, kw = k[e, e], (k[e, 2 + e] if wide is not None else 0.0)

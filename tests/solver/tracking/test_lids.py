@@ -187,3 +187,21 @@ def test_a_look_down_leaves_the_blink_only_what_the_lids_close_beyond_it():
     lids_beyond_the_look(brief_look, rig, down, brief=1)   # no limit: the sinking iris takes a share
     assert brief_look[45, 0] == pytest.approx(1.0) and brief_look[10, 0] == pytest.approx(0.0)
     assert brief_look[57, 0] < 0.5
+
+
+def test_the_lids_are_read_from_in_front_of_the_face_whichever_way_the_rig_faces():
+    """A rig whose rest faces another way (its calibrated head rotation says how) gives the same
+    aspect-ratio changes as the upright one."""
+    import cv2
+
+    from solver.tracking.lids import lid_coefficients
+
+    rig = look_rig()
+    R = cv2.Rodrigues(np.array([0.5, -0.3, 0.2]))[0]          # rig frame → the face's frame
+    turned = Rig(rig.neutral @ R, rig.deltas @ R, list(rig.names), landmark_vertices=np.arange(68))
+    k0, r0 = lid_coefficients(rig, [0, 1, 5, 6])
+    k1, r1 = lid_coefficients(turned, [0, 1, 5, 6], head_rotation=R)    # the face's axes: Rᵀ·e
+    np.testing.assert_allclose(k1, k0, rtol=0, atol=1e-6)          # the rig stores float32
+    np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-6)
+    k2, _ = lid_coefficients(turned, [0, 1, 5, 6])                # read along the wrong axis
+    assert not np.allclose(k2, k0, atol=1e-3)
