@@ -424,7 +424,10 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     """``landmarks`` streams rows to a temporary CSV; a signal mid-video removes it, keeps the old
     output and exits 128 + the signal number."""
     pytest.importorskip("dlib")
-    video = write_flat_video(tmp_path / "v.mp4", 400, (320, 240))
+    # long enough that the run is surely still streaming when the signal comes: with 400 frames
+    # (~6 s here) one CI simulation on a loaded machine saw the run finish first (exit 0, bpy 5.3.1's
+    # venv); not reproduced in 14 tries, but the margin costs nothing, the run is stopped anyway
+    video = write_flat_video(tmp_path / "v.mp4", 4000, (320, 240))
     out = tmp_path / "L.csv"
     out.write_text("old\n")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
