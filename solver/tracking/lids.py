@@ -178,13 +178,30 @@ def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | Non
 
 def sustained(values: np.ndarray, frames: int) -> np.ndarray:
     """(T, C) ``values`` without their peaks shorter than ``frames``: a grey opening over time
-    (SciPy's ``grey_opening``: the running minimum, then the running maximum, per column)."""
+    (SciPy's ``grey_opening``: the running minimum, then the running maximum, per column). NaN
+    rows (lost frames) hold the nearest earlier row's values (the first rows: the first valid
+    one's; 0 in a column with none) first: SciPy does not document what its filters do with NaN."""
     from scipy.ndimage import grey_opening
 
-    v = np.asarray(values, np.float64)
+    v = held(np.asarray(values, np.float64))
     if frames <= 1 or len(v) == 0:
-        return v.copy()
+        return v
     return grey_opening(v, size=(int(frames), 1), mode="nearest")
+
+
+def held(values: np.ndarray) -> np.ndarray:
+    """(T, C) ``values`` with each NaN replaced by the last finite value above it in its column,
+    before the first finite one by that one, and 0 in a column with none."""
+    v = np.array(values, np.float64, copy=True)
+    for c in range(v.shape[1]):
+        ok = np.isfinite(v[:, c])
+        if not ok.any():
+            v[:, c] = 0.0
+            continue
+        last = np.maximum.accumulate(np.where(ok, np.arange(len(v)), -1))
+        last[last < 0] = np.flatnonzero(ok)[0]
+        v[:, c] = v[last, c]
+    return v
 
 
 def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],

@@ -205,3 +205,23 @@ def test_the_lids_are_read_from_in_front_of_the_face_whichever_way_the_rig_faces
     np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-6)
     k2, _ = lid_coefficients(turned, [0, 1, 5, 6])                # read along the wrong axis
     assert not np.allclose(k2, k0, atol=1e-3)
+
+
+def test_lost_frames_do_not_spread_into_the_blinks_around_them():
+    """Lost frames carry NaN weights; the look is held through them, so the tracked frames' blinks
+    stay finite without relying on how SciPy's filters treat NaN (undocumented; 1.17 and 1.18 happen
+    to skip it)."""
+    from solver.tracking.lids import held, lids_beyond_the_look
+
+    rig = look_rig()
+    down = [5, 6]
+    T = 40
+    W = np.zeros((T, rig.n_shapes))
+    W[:, down] = 0.5
+    W[:, :2] = 0.6
+    W[18:21] = np.nan                                        # lost
+    lids_beyond_the_look(W, rig, down, brief=16)
+    assert np.isfinite(W[:18]).all() and np.isfinite(W[21:]).all() and np.isnan(W[18:21]).all()
+    np.testing.assert_allclose(W[17, :2], W[25, :2])         # the look held through the gap
+    np.testing.assert_allclose(held(np.array([[np.nan], [1.0], [np.nan], [3.0]])).ravel(), [1, 1, 1, 3])
+    np.testing.assert_array_equal(held(np.full((2, 1), np.nan)), np.zeros((2, 1)))
