@@ -232,15 +232,14 @@ class CaptureSession:
         solve time."""
         if not settings.gaze:
             return result
-        from .tracking.gaze import BLINK_MAX_SECONDS, apply_gaze, eyelook_columns
+        from .tracking.gaze import BLINK_MAX_SECONDS, apply_gaze
         from .tracking.lids import lids_beyond_the_look
 
         t0 = _time.perf_counter()
         rig = result.actor_rig or self.rig
         warning = apply_gaze(result, take.eyes, rig, take.lens_frames)
-        looks = sorted(eyelook_columns(result.names))
-        if warning is None and result.gaze is not None and looks and list(rig.names) == list(result.names):
-            lids_beyond_the_look(result.weights, rig, looks, result.neutral_offsets,
+        if warning is None:        # the gaze was solved and written
+            lids_beyond_the_look(result.weights, result.held_weights(), rig, result.neutral_offsets,
                                  round(BLINK_MAX_SECONDS * settings.fps) + 1, result.head_rotation)
         result.solve_seconds += _time.perf_counter() - t0
         if warning and take.eyes is not None:   # a take with no eye data at all says nothing

@@ -93,12 +93,13 @@ BLINK_EAR_RATIO = 0.55
 BLINK_MARGIN_SECONDS = 0.07
 #: :func:`blinks`: the longest run of narrowed lids (seconds) that counts as a blink. Spontaneous
 #: blinks last 0.1–0.4 s (bench_real's true blinks: 1–13 frames at 30 fps); a longer narrowing is
-#: a look down (the upper lid follows the eye: ICT's eyeLookDown at 0.8 leaves 0.45 of the rest's
-#: aspect ratio), a smile's squint (MediaPipe's james tracks: runs of 18–37 frames) or eyes held
-#: shut, which :data:`SURELY_SHUT_RATIO` still catches.
+#: a look down (the upper lid follows the eye: the james scan moved by ICT's eyeLookDown at 0.8
+#: leaves 0.45–0.47 of its resting aspect ratio), a smile's squint (MediaPipe's james tracks: runs
+#: of 18–37 frames) or eyes held shut, which :data:`SURELY_SHUT_RATIO` still catches.
 BLINK_MAX_SECONDS = 0.5
 #: :func:`blinks`: lids narrowed below this fraction of the take's median are shut however long
-#: they stay so (a look down leaves more: ICT's full eyeLookDown 0.4, a real one ~0.6).
+#: they stay so (a look down leaves more: ICT's own lids at full eyeLookDown 0.47, the james scan
+#: moved by it at 0.8 0.45, a real look down ~0.6).
 SURELY_SHUT_RATIO = 0.3
 EYELOOK_SHAPES = ("eyeLookUpRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight",
                   "eyeLookUpLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft")
@@ -537,6 +538,16 @@ def shut_eyes(ear: np.ndarray) -> np.ndarray:
     return shut
 
 
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[(start, stop), …]`` of the runs of True in a 1-D ``mask`` (``mask[start:stop]`` all True).
+
+    >>> runs(np.array([0, 1, 1, 0, 1], bool))
+    [(1, 3), (4, 5)]
+    """
+    edges = np.diff(np.r_[0, np.asarray(mask, bool).astype(np.int8), 0])
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
+
 def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK_MAX_SECONDS) -> np.ndarray:
     """(T, 2) True where an eye blinks or is surely shut: the frames of :func:`shut_eyes` whose run
     of shut frames lasts at most ``max_seconds``, and any frame below :data:`SURELY_SHUT_RATIO` of
@@ -561,8 +572,7 @@ def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK
     with np.errstate(invalid="ignore"):
         surely = ear < SURELY_SHUT_RATIO * np.nanmedian(ear, axis=0)
     for e in range(shut.shape[1]):
-        edges = np.diff(np.r_[0, shut[:, e].astype(np.int8), 0])
-        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        for a, b in runs(shut[:, e]):
             if t[b - 1] - t[a] + step <= max_seconds + 1e-9:
                 out[a:b, e] = True
     return out | (shut & surely)

@@ -140,7 +140,7 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     A take without a blink keeps the rig's closure, so a squint is never stretched into a blink,
     and a held look down (as narrow as a detector's blink) is not taken for one.
     """
-    from .gaze import blinks, eye_openness
+    from .gaze import blinks, eye_openness, runs
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
@@ -148,10 +148,9 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     shut = blinks(ear, times)
     out = np.full(2, np.nan)
     for e in range(2):
-        edges = np.diff(np.r_[0, shut[:, e].astype(np.int8), 0])
-        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-        if len(starts):
-            out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in zip(starts, ends)]))
+        found = runs(shut[:, e])
+        if found:
+            out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in found]))
     return out
 
 
@@ -178,33 +177,18 @@ def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | Non
 
 def sustained(values: np.ndarray, frames: int) -> np.ndarray:
     """(T, C) ``values`` without their peaks shorter than ``frames``: a grey opening over time
-    (SciPy's ``grey_opening``: the running minimum, then the running maximum, per column). NaN
-    rows (lost frames) hold the nearest earlier row's values (the first rows: the first valid
-    one's; 0 in a column with none) first: SciPy does not document what its filters do with NaN."""
+    (SciPy's ``grey_opening``: the running minimum, then the running maximum, per column). Give it
+    no NaN (lost frames held, :meth:`solver.result.TakeResult.held_weights`): SciPy does not
+    document what its filters do with NaN."""
     from scipy.ndimage import grey_opening
 
-    v = held(np.asarray(values, np.float64))
+    v = np.asarray(values, np.float64)
     if frames <= 1 or len(v) == 0:
-        return v
+        return v.copy()
     return grey_opening(v, size=(int(frames), 1), mode="nearest")
 
 
-def held(values: np.ndarray) -> np.ndarray:
-    """(T, C) ``values`` with each NaN replaced by the last finite value above it in its column,
-    before the first finite one by that one, and 0 in a column with none."""
-    v = np.array(values, np.float64, copy=True)
-    for c in range(v.shape[1]):
-        ok = np.isfinite(v[:, c])
-        if not ok.any():
-            v[:, c] = 0.0
-            continue
-        last = np.maximum.accumulate(np.where(ok, np.arange(len(v)), -1))
-        last[last < 0] = np.flatnonzero(ok)[0]
-        v[:, c] = v[last, c]
-    return v
-
-
-def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],
+def lids_beyond_the_look(weights: np.ndarray, held: np.ndarray, rig,
                          landmark_offsets: np.ndarray | None = None, brief: int = 1,
                          head_rotation: np.ndarray | None = None) -> None:
     """Make each eye's eyeBlink (eyeWide) the closure (widening) of its lids *beyond* what its
@@ -221,17 +205,22 @@ def lids_beyond_the_look(weights: np.ndarray, rig, look_columns: list[int],
     Live Link Face's ARKit takes a look down comes with little eyeBlink (median 0.14–0.31 at
     eyeLookDown 0.3–0.5, alex_rom_3/4), and a blink is a blink at any gaze.
 
-    ``l`` is linear in the shapes' aspect-ratio changes (:func:`lid_coefficients`), from the
-    eyeLook weights held longer than ``brief`` frames (:func:`sustained`): during a blink the
-    detected iris sinks under the closing lid and reads as a brief look down. ``head_rotation``:
-    the calibrated rest's turn, which says where in front of the face is (:func:`lid_coefficients`).
+    ``l`` is linear in the shapes' aspect-ratio changes (:func:`lid_coefficients`), from the rig's
+    eyeLook weights in ``held`` (``weights`` with lost frames held,
+    :meth:`solver.result.TakeResult.held_weights`) that last longer than ``brief`` frames
+    (:func:`sustained`): during a blink the detected iris sinks under the closing lid and reads as
+    a brief look down. ``head_rotation``: the calibrated rest's turn, which says where in front of
+    the face is (:func:`lid_coefficients`).
     """
+    from .gaze import eyelook_columns
+
     blink, wide = blink_columns(rig.names), wide_columns(rig.names)
+    look_columns = sorted(eyelook_columns(rig.names))
     if blink is None or not look_columns:
         return
     own = [blink[0], blink[1]] + ([wide[0], wide[1]] if wide is not None else [])
     k, _ = lid_coefficients(rig, own + list(look_columns), landmark_offsets, head_rotation)
-    look = sustained(weights[:, look_columns], brief)                       # (T, C)
+    look = sustained(np.asarray(held)[:, look_columns], brief)              # (T, C)
     for e in range(2):
         kb, kw = k[e, e], (k[e, 2 + e] if wide is not None else 0.0)
         change = look @ k[e, len(own):]                                     # the look's ratio change

@@ -173,7 +173,7 @@ def test_a_look_down_leaves_the_blink_only_what_the_lids_close_beyond_it():
     W[50:55, :2] = 0.3                                     # a third of a blink at rest
     W[56:59, :2], W[56:59, down] = 0.6, 0.5                # a partial blink, its iris sinking
     got = W.copy()
-    lids_beyond_the_look(got, rig, down, brief=16)
+    lids_beyond_the_look(got, got.copy(), rig, brief=16)
     np.testing.assert_allclose(got[10:40, :2], 0.0, atol=1e-9)
     np.testing.assert_allclose(got[45:48, :2], 1.0)
     np.testing.assert_allclose(got[50:55, :2], 0.3)
@@ -181,10 +181,10 @@ def test_a_look_down_leaves_the_blink_only_what_the_lids_close_beyond_it():
     np.testing.assert_array_equal(got[:, 2:], W[:, 2:])   # only the blinks change
     partial = W.copy()
     partial[20, :2] = 0.5 * (1 + look_closure)             # half-way shut beyond the look
-    lids_beyond_the_look(partial, rig, down, brief=16)
+    lids_beyond_the_look(partial, partial.copy(), rig, brief=16)
     np.testing.assert_allclose(partial[20, :2], 0.5)
     brief_look = W.copy()
-    lids_beyond_the_look(brief_look, rig, down, brief=1)   # no limit: the sinking iris takes a share
+    lids_beyond_the_look(brief_look, brief_look.copy(), rig, brief=1)   # no limit: the sinking iris takes a share
     assert brief_look[45, 0] == pytest.approx(1.0) and brief_look[10, 0] == pytest.approx(0.0)
     assert brief_look[57, 0] < 0.5
 
@@ -207,21 +207,22 @@ def test_the_lids_are_read_from_in_front_of_the_face_whichever_way_the_rig_faces
     assert not np.allclose(k2, k0, atol=1e-3)
 
 
-def test_lost_frames_do_not_spread_into_the_blinks_around_them():
-    """Lost frames carry NaN weights; the look is held through them, so the tracked frames' blinks
-    stay finite without relying on how SciPy's filters treat NaN (undocumented; 1.17 and 1.18 happen
-    to skip it)."""
-    from solver.tracking.lids import held, lids_beyond_the_look
+
+def test_lost_frames_stay_lost_and_the_look_is_held_through_them():
+    """Lost frames carry NaN weights; the looks are read from the held weights (the session passes
+    :meth:`~solver.result.TakeResult.held_weights`), so the blinks around a gap are those of a take
+    without it and the lost frames stay NaN."""
+    from solver.tracking.lids import lids_beyond_the_look
 
     rig = look_rig()
-    down = [5, 6]
     T = 40
     W = np.zeros((T, rig.n_shapes))
-    W[:, down] = 0.5
-    W[:, :2] = 0.6
-    W[18:21] = np.nan                                        # lost
-    lids_beyond_the_look(W, rig, down, brief=16)
-    assert np.isfinite(W[:18]).all() and np.isfinite(W[21:]).all() and np.isnan(W[18:21]).all()
-    np.testing.assert_allclose(W[17, :2], W[25, :2])         # the look held through the gap
-    np.testing.assert_allclose(held(np.array([[np.nan], [1.0], [np.nan], [3.0]])).ravel(), [1, 1, 1, 3])
-    np.testing.assert_array_equal(held(np.full((2, 1), np.nan)), np.zeros((2, 1)))
+    W[:, [5, 6]], W[:, :2] = 0.5, 0.6
+    whole = W.copy()
+    lids_beyond_the_look(whole, whole.copy(), rig, brief=16)
+    held = W.copy()
+    W[18:21] = np.nan                                          # lost
+    lids_beyond_the_look(W, held, rig, brief=16)
+    assert np.isnan(W[18:21]).all()
+    np.testing.assert_allclose(np.delete(W, range(18, 21), axis=0), np.delete(whole, range(18, 21), axis=0))
+    assert (whole[:, :2] < 0.6).all()                          # the look did take its share
