@@ -189,15 +189,20 @@ class CaptureSession:
                      prior, lid_closed=None) -> tuple[np.ndarray, str, np.ndarray]:
         """The take's rest when none is marked: of :func:`~solver.fitting.neutral.rest_candidates`,
         the one under which a subsample of the take (≤ :data:`REST_TRIAL_FRAMES` frames) solves best:
-        least mean prior energy + :data:`REST_DATA_WEIGHT` × mean squared reprojection error (without
-        a prior, the residual alone), each trial with the lids' term. Not with the detector's
+        least prior energy + :data:`REST_DATA_WEIGHT` × squared reprojection error (without a prior,
+        the residual alone), each trial with the lids' term; the state of the face that is the rest
+        is chosen with every state counting once, then the candidate within it by the mean over
+        frames (:func:`~solver.fitting.neutral.pick_rest`). Not with the detector's
         scores (:mod:`solver.tracking.network`): their energy in the score flipped
         ``single_face.mp4``'s rest to its smile (dlib, ridge prior: smile 0.98 → 0.06, pucker and
         frown 1.0). Returns the offsets, the candidate's name and a (T,) mask of the frames at that
         rest (:func:`rest_frames`; none for the rig's own neutral)."""
         from .fitting.neutral import (
             NO_OFFSETS,
+            face_states,
             lifted_residuals,
+            nearest_state,
+            pick_rest,
             rest_candidates,
             rest_frames,
         )
@@ -207,19 +212,28 @@ class CaptureSession:
                                          first.tvecs[rows], settings.jaw_mode)
         if not len(samples):
             return np.zeros((68, 3)), "none (no frame could be measured)", np.zeros(first.n_frames, bool)
-        candidates = rest_candidates(samples, first.times[rows[used]])
-        trial = frames[::max(1, len(frames) // REST_TRIAL_FRAMES)]
-        best, best_score = "every frame", np.inf
+        found = face_states(samples)
+        candidates = rest_candidates(samples, first.times[rows[used]], found)
+        states = np.zeros(len(samples), int) if found is None else found
+        state_of = np.full(len(frames), -1)
+        state_of[rows[used]] = states
+        trial = np.arange(0, len(frames), max(1, len(frames) // REST_TRIAL_FRAMES))
+        costs, trial_states = {}, {}
         for name, offsets in candidates.items():
             tracker = self._tracker(rig, settings, offsets, prior, lid_closed)
-            solved = [r for r in (tracker.step(pts if reject is None else None, t)
-                                  for _, t, pts, reject in trial) if not r.lost]
+            solved = [(k, r) for k, r in ((k, tracker.step(frames[k][2] if frames[k][3] is None else None,
+                                                            frames[k][1])) for k in trial) if not r.lost]
             if not solved:
                 continue
-            energy = np.nan_to_num(np.mean([r.prior_energy for r in solved]) / 68) if prior is not None else 0.0
-            score = energy + REST_DATA_WEIGHT * float(np.mean([r.reprojection_error_px ** 2 for r in solved]))
-            if score < best_score:
-                best, best_score = name, score
+            energy = np.array([r.prior_energy / 68 if prior is not None else 0.0 for _, r in solved])
+            squared_px = np.array([r.reprojection_error_px ** 2 for _, r in solved])
+            costs[name] = np.nan_to_num(energy) + REST_DATA_WEIGHT * squared_px
+            trial_states[name] = state_of[[k for k, _ in solved]]
+        if not costs:
+            best = "every frame"
+        else:
+            best = pick_rest(costs, trial_states,
+                             {n: nearest_state(samples, states, candidates[n]) for n in costs})
         at_rest = np.zeros(first.n_frames, bool)
         if best != NO_OFFSETS:
             at_rest[rows[used[rest_frames(samples, candidates[best])]]] = True

@@ -39,7 +39,9 @@ that expression, and a performer with the rig's own face needs no offsets at all
 made — no offsets, the modes over every frame, over the take's first second (takes usually start
 at rest) and over each of a few clusters of similar frames — and each is tried on a subsample of
 the take; the one whose solve the trained prior finds most plausible, with a small weight on the
-landmark residual, wins (``REST_DATA_WEIGHT`` in :mod:`solver.session` says why both). From the
+landmark residual, wins (``REST_DATA_WEIGHT`` in :mod:`solver.session` says why both), each state
+of the face counting once however long it is held (:func:`pick_rest`: a performer who keeps her
+eyes shut through most of a take does not rest with them shut). From the
 true rest a smile is a common expression; from a smile taken for the rest, the resting frames need
 an implausible pucker, wide eyes and frown, which 53 shapes can fit (so the residual alone would
 prefer the wrong rest).
@@ -219,26 +221,99 @@ def farthest_points(X: np.ndarray, k: int) -> np.ndarray:
     return X[chosen].copy()
 
 
-def rest_candidates(samples: np.ndarray, times: np.ndarray) -> dict[str, np.ndarray]:
+def face_states(samples: np.ndarray) -> np.ndarray | None:
+    """(F,) which of up to :data:`CLUSTERS` states of the face each of a take's
+    :func:`lifted_residuals` ``samples`` (F, 68, 3) is in: k-means over the inner landmarks (SciPy's
+    ``kmeans2``, started at :func:`farthest_points`); None when the take has too few frames for two
+    states (fewer than 10)."""
+    from scipy.cluster.vq import kmeans2
+
+    k = min(CLUSTERS, len(samples) // 5)
+    if k < 2:
+        return None
+    X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
+    with warnings.catch_warnings():   # an empty cluster is no candidate, not a user's concern
+        warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
+        _, label = kmeans2(X, farthest_points(X, k), minit="matrix")
+    return np.asarray(label, int)
+
+
+def state_weights(states: np.ndarray) -> np.ndarray:
+    """(F,) each frame's weight (summing to 1) when every state of the face a take holds long
+    enough to be its rest (:data:`MIN_CLUSTER_FRACTION` of the frames) counts as much as any other,
+    however long it is held, and a shorter state by its frames.
+
+    Of 20 frames, a state held in 14 and one held in 4 count alike (3 frames' worth: 15 % of
+    20), a state of 2 frames by its 2:
+
+    >>> w = state_weights(np.array([0] * 14 + [1] * 4 + [2] * 2))
+    >>> [round(float(w[states].sum()), 3) for states in (slice(0, 14), slice(14, 18), slice(18, 20))]
+    [0.375, 0.375, 0.25]
+    """
+    states = np.asarray(states)
+    _, inverse, counts = np.unique(states, return_inverse=True, return_counts=True)
+    n = counts[inverse].astype(np.float64)
+    w = np.minimum(n, max(1.0, MIN_CLUSTER_FRACTION * len(states))) / n
+    return w / w.sum()
+
+
+def nearest_state(samples: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> int:
+    """The state of :func:`face_states` whose mean inner landmarks lie nearest a rest's ``offsets``."""
+    X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
+    found = np.unique(states)
+    centres = np.array([X[states == c].mean(axis=0) for c in found])
+    return int(found[np.argmin(((centres - offsets[INNER_LANDMARKS].ravel()) ** 2).sum(axis=1))])
+
+
+def pick_rest(costs: dict[str, np.ndarray], trial_states: dict[str, np.ndarray],
+              rest_states: dict[str, int]) -> str:
+    """The candidate rest whose trial solves best: name → per-frame ``costs`` of its trial, the
+    face's state of each of those frames (``trial_states``) and the state the rest lies in
+    (``rest_states``). Which state is the rest is decided with each state weighted by
+    :func:`state_weights`; then, of the candidates in that state, the one with the least mean
+    cost over the frames wins.
+
+    Why both: a mean over frames lets a state held through most of the take win by its count — a
+    one-off probe, ``single_face.mp4``'s real blink held shut for 4 s: the shut eyes became the
+    rest, eyeBlink 0.00 on them and eyeWide 1.0 / mouthFrown 0.93 on the open face; its widest
+    smile held for 4 s: mouthSmile 0.00, mouthFrown 0.93 (``tests/solver/fitting/test_neutral.py``).
+    Weighting the states alone decides that, but among candidates of one state (the modes over
+    every frame and over the first second, both near a true rest) it picked the worse one on
+    ``benchmarks/bench_real.py`` (true landmarks, james: neutral mean |w| 0.001 → 0.037).
+
+    A take rests in 4 frames and holds an expression in 16. From the rest, the expression costs 2
+    a frame; from the held expression taken for the rest, the resting face costs 5. By the frames
+    the held expression would win (a mean cost of 1.0 against 1.6):
+
+    >>> states = np.array([0] * 4 + [1] * 16)
+    >>> costs = {"rest": np.r_[[0.0] * 4, [2.0] * 16], "held": np.r_[[5.0] * 4, [0.0] * 16]}
+    >>> pick_rest(costs, {"rest": states, "held": states}, {"rest": 0, "held": 1})
+    'rest'
+    """
+    def by_state(name: str) -> float:
+        w = state_weights(trial_states[name])
+        return float((w * costs[name]).sum())
+
+    winner = min(costs, key=by_state)
+    same = [n for n in costs if rest_states[n] == rest_states[winner]]
+    return min(same, key=lambda n: float(np.mean(costs[n])))
+
+
+def rest_candidates(samples: np.ndarray, times: np.ndarray, states: np.ndarray | None = None
+                    ) -> dict[str, np.ndarray]:
     """Candidate rests, name → (68, 3) offsets, from a take's :func:`lifted_residuals` ``samples``
     (F, 68, 3) at ``times`` (F,): no offsets (the rig's own neutral: a performer with the rig's face,
     or a take that never rests), the :func:`landmark_modes` over every frame, over the first
-    :data:`FIRST_SECONDS` and over each of :data:`CLUSTERS` k-means clusters of the inner landmarks
-    (SciPy's ``kmeans2``, k-means++ seeded by ``seed``) that holds enough frames."""
-    from scipy.cluster.vq import kmeans2
-
+    :data:`FIRST_SECONDS` and over each of the take's :func:`face_states` (given as ``states``, or
+    found) that holds enough frames."""
     out = {NO_OFFSETS: np.zeros((68, 3)), "every frame": landmark_modes(samples)}
     t = np.asarray(times, np.float64)
     first = t <= t.min() + FIRST_SECONDS
     if first.sum() >= 3:
         out["first second"] = landmark_modes(samples[first])
-    k = min(CLUSTERS, len(samples) // 5)
-    if k >= 2:
-        X = samples[:, INNER_LANDMARKS].reshape(len(samples), -1)
-        with warnings.catch_warnings():   # an empty cluster is no candidate, not a user's concern
-            warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
-            _, label = kmeans2(X, farthest_points(X, k), minit="matrix")
-        for c in range(k):
+    label = face_states(samples) if states is None else states
+    if label is not None:
+        for c in range(min(CLUSTERS, len(samples) // 5)):
             n = int((label == c).sum())
             if n >= max(5, MIN_CLUSTER_FRACTION * len(samples)):
                 out[f"cluster {c + 1} ({n} frames)"] = landmark_modes(samples[label == c])

@@ -150,3 +150,80 @@ def test_rest_frames_are_the_nearest_quarter_and_at_least_three():
     near = rest_frames(samples, rest)
     assert len(near) == round(REST_FRACTION * 40) and (near % 2 == 1).all()
     assert len(rest_frames(samples[:4], rest)) == 3           # a short take still gives three
+
+
+
+def _eye_ratio(p: np.ndarray) -> float:
+    return (np.linalg.norm(p[1] - p[5]) + np.linalg.norm(p[2] - p[4])) / (2 * np.linalg.norm(p[0] - p[3]))
+
+
+def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5) -> slice:
+    """``src``'s landmark file with the frame ``pick(points (T, 68, 2))`` chooses held for
+    ``seconds`` (repeated, with ``jitter_px`` of detector-like noise on every point); the held
+    frames' slice."""
+    lines = src.read_text().splitlines()
+    names, rows = lines[1].split(","), [r.split(",") for r in lines[2:]]
+    xy = [(names.index(f"x{i}"), names.index(f"y{i}")) for i in range(68)]
+    pts = np.array([[[float(r[a]), float(r[b])] for a, b in xy] for r in rows])
+    k, n, rng = int(pick(pts)), round(seconds * 30), np.random.default_rng(0)
+    held = [list(rows[k]) for _ in range(n)]
+    for r in held:
+        for a, b in xy:
+            r[a], r[b] = (f"{float(r[c]) + rng.normal(0, jitter_px):.3f}" for c in (a, b))
+    out = rows[:k] + held + rows[k + 1:]
+    for f, r in enumerate(out):
+        r[0], r[1] = str(f), f"{f / 30:.6f}"
+    dst.write_text("\n".join(lines[:2] + [",".join(r) for r in out]) + "\n")
+    return slice(k, k + n)
+
+
+@pytest.fixture(scope="module")
+def single_face_landmarks(tmp_path_factory):
+    """``single_face.mp4``'s landmark file from the default detector (``python -m solver landmarks``)."""
+    from solver.cli import main
+    from tests.conftest import shared_path
+
+    out = tmp_path_factory.mktemp("single_face") / "lm.csv"
+    assert main(["landmarks", "--video", str(shared_path("videos", "single_face.mp4")), "--out", str(out)]) == 0
+    return out
+
+
+def _solve_held(landmarks, tmp_path, pick):
+    """Solve ``landmarks`` with ``pick``'s frame held for 4 s of the take's 6.4 s as a user does
+    (``solve --landmarks``, the default prior and neutral calibration); (take, held slice)."""
+    from solver.cli import main
+    from solver.retarget.livelink import read_livelink_csv
+    from tests.conftest import shared_path
+
+    held = _held_take(landmarks, tmp_path / "held.csv", pick, 4.0)
+    assert main(["solve", "--rig", str(shared_path("rigs", "ict_facekit")), "--landmarks",
+                 str(tmp_path / "held.csv"), "--quiet", "--no-quality", "--out", str(tmp_path / "w.csv")]) == 0
+    return read_livelink_csv(tmp_path / "w.csv"), held
+
+
+@pytest.mark.slow
+def test_eyes_held_shut_for_most_of_a_take_are_not_its_rest(single_face_landmarks, tmp_path):
+    """``single_face.mp4``'s real blink held shut for 4 s, as a performer crying with her eyes
+    shut. Each candidate rest used to be scored by its mean over the trial frames, so a state held
+    in most frames won by its count: the shut eyes became the rest (eyeBlink 0.00 on them,
+    eyeWide 1.0 and mouthFrown 0.93 on the open face). Each state of the face now counts once
+    (:func:`solver.fitting.neutral.state_mean`)."""
+    take, held = _solve_held(single_face_landmarks, tmp_path,
+                             lambda p: np.argmin([_eye_ratio(q[36:42]) + _eye_ratio(q[42:48]) for q in p]))
+    col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
+    assert np.median(take.weights[held][:, col("eyeBlink_L", "eyeBlink_R")]) > 0.7     # shut stays shut
+    assert take.weights[:16, col("eyeWide_L", "eyeWide_R")].max() < 0.3                 # open is not wide
+    assert take.weights[:16].mean() < 0.1                                               # rest is rest
+
+
+@pytest.mark.slow
+def test_a_smile_held_for_most_of_a_take_is_not_its_rest(single_face_landmarks, tmp_path):
+    """The clip's widest smile held for 4 s: before, it became the rest (mouthSmile 0.00 on it,
+    mouthFrown 0.93 and mouthPucker 0.89 on the resting face)."""
+    take, held = _solve_held(single_face_landmarks, tmp_path,
+                             lambda p: np.argmax(np.linalg.norm(p[:, 54] - p[:, 48], axis=1)
+                                                 / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)))
+    col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
+    assert np.median(take.weights[held][:, col("mouthSmile_L", "mouthSmile_R")]) > 0.7
+    assert take.weights[:16, col("mouthFrown_L", "mouthFrown_R", "mouthPucker")].max() < 0.3
+    assert take.weights[:16].mean() < 0.1
