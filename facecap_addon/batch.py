@@ -497,7 +497,8 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
             for line in result.warnings:
                 warn(line)
             if result.neutral_source is not None:
-                log(f"{take_name} → {obj.name}: neutral calibration, the performer's rest from {result.neutral_source}")
+                log(f"{take_name} → {obj.name}: neutral calibration, the performer's rest from "
+                    f"{result.rest_summary()}")
             if result.n_lost == result.n_frames:
                 warn(f"{take_name} → {obj.name}: nothing baked (no frame solved)")
                 continue

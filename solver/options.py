@@ -382,3 +382,26 @@ def parse_frame_list(text: str, what: str = "frames") -> list[int]:
     if not out:
         raise FacecapError(f"{what}: no frame numbers given (expected e.g. '1, 12, 30-34')")
     return sorted(out)
+
+
+def format_frame_list(frames, limit: int = 6) -> str:
+    """Frame numbers as :func:`parse_frame_list` reads them, runs as ranges; after ``limit`` runs,
+    ``…`` and how many frames were left out.
+
+    >>> format_frame_list([0, 1, 2, 3, 7, 9, 10])
+    '0-3, 7, 9-10'
+    >>> parse_frame_list(format_frame_list([0, 1, 2, 3, 7, 9, 10]))
+    [0, 1, 2, 3, 7, 9, 10]
+    >>> format_frame_list(range(0, 20, 2), limit=3)
+    '0, 2, 4 … (7 more)'
+    """
+    values = sorted({int(f) for f in frames})
+    runs: list[list[int]] = []
+    for f in values:
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    shown = ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs[:limit])
+    rest = sum(b - a + 1 for a, b in runs[limit:])
+    return shown + (f" … ({rest} more)" if rest else "")

@@ -57,7 +57,8 @@ class TakeResult:
     the per-performer calibration subtracted. ``neutral_offsets`` (68, 3) the landmark offsets
     neutral calibration solved with and ``neutral_source`` where its rest came from ("marked
     frames", "every frame", "first second", a cluster; :mod:`solver.fitting.neutral`; None when it
-    did not run); ``head_rotation`` (3, 3) the rotation from the calibrated model's frame into the
+    did not run), ``rest_frames`` the take's frame numbers it took as at rest (the marked ones, or
+    those nearest the rest it found; empty for the rig's own neutral); ``head_rotation`` (3, 3) the rotation from the calibrated model's frame into the
     performer's head frame (:func:`~solver.fitting.neutral.rest_head_rotation`; None without
     calibration), which the gaze measures against.
     """
@@ -91,11 +92,24 @@ class TakeResult:
     gaze_offset: np.ndarray | None = field(default=None, repr=False)
     neutral_offsets: np.ndarray | None = field(default=None, repr=False)
     neutral_source: str | None = None
+    rest_frames: np.ndarray | None = None
     head_rotation: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:
         return int(self.frames.size)
+
+    def rest_summary(self) -> str | None:
+        """Where neutral calibration's rest came from and, for a rest it found, the frames it took as
+        at rest, for the user to check (``--neutral-frames`` reads the list back); None when it did
+        not run."""
+        from .options import format_frame_list
+
+        if self.neutral_source is None:
+            return None
+        if self.rest_frames is None or not len(self.rest_frames) or self.neutral_source == "marked frames":
+            return self.neutral_source
+        return f"{self.neutral_source}, at rest in frames {format_frame_list(self.rest_frames)}"
 
     @property
     def n_lost(self) -> int:

@@ -183,6 +183,7 @@ class CaptureSession:
                                        settings, take.label, chunk, measured=measured)
         final.solve_seconds += seconds
         final.neutral_offsets, final.neutral_source, final.head_rotation = offsets, chosen, head
+        final.rest_frames = first.frames[rest]
         return final
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,

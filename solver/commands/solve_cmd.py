@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     if result.actor_report is not None and not args.quiet:
         print(result.actor_report.summary(), file=sys.stdout)
     if result.neutral_source is not None and not args.quiet:
-        print(f"neutral calibration: the performer's rest from {result.neutral_source} "
+        print(f"neutral calibration: the performer's rest from {result.rest_summary()} "
               "(--neutral-frames to mark it, --neutral-calibration off for the rig's own neutral)", file=sys.stdout)
     for line in result.warnings:
         print(f"warning: {one_line(line)}", file=sys.stderr)

@@ -82,6 +82,13 @@ def test_another_face_rests_at_zero_with_found_or_marked_rest(scene):
         assert np.abs(r.weights - W).mean() < 0.6 * np.abs(off.weights - W).mean()
     assert marked.neutral_source == "marked frames" and found.neutral_source is not None
     assert off.neutral_offsets is None and found.neutral_offsets.shape == (68, 3)
+    # the frames taken as at rest are told, in the form --neutral-frames reads back
+    from solver.options import parse_frame_list
+
+    assert set(found.rest_frames) <= set(range(REST)) and len(found.rest_frames) >= 10
+    told = found.rest_summary().split("at rest in frames ")[1]
+    assert parse_frame_list(told) == sorted(found.rest_frames)
+    assert marked.rest_summary() == "marked frames" and off.rest_summary() is None
 
 
 def test_marked_frames_without_a_face_are_a_clear_error(scene):
