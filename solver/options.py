@@ -384,9 +384,9 @@ def parse_frame_list(text: str, what: str = "frames") -> list[int]:
     return sorted(out)
 
 
-def format_frame_list(frames, limit: int = 6) -> str:
-    """Frame numbers as :func:`parse_frame_list` reads them, runs as ranges; after ``limit`` runs,
-    ``…`` and how many frames were left out.
+def format_frame_list(frames, limit: int | None = 6) -> str:
+    """Frame numbers as :func:`parse_frame_list` reads them, runs as ranges; after ``limit`` runs
+    (None: no limit), ``…`` and how many frames were left out.
 
     >>> format_frame_list([0, 1, 2, 3, 7, 9, 10])
     '0-3, 7, 9-10'
@@ -402,6 +402,7 @@ def format_frame_list(frames, limit: int = 6) -> str:
             runs[-1][1] = f
         else:
             runs.append([f, f])
+    limit = len(runs) if limit is None else limit
     shown = ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs[:limit])
     rest = sum(b - a + 1 for a, b in runs[limit:])
     return shown + (f" … ({rest} more)" if rest else "")

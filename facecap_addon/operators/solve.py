@@ -9,7 +9,7 @@ import numpy as np
 from bpy.props import IntProperty
 
 from solver.errors import FacecapError
-from solver.options import parse_frame_list
+from solver.options import format_frame_list, parse_frame_list
 from solver.session import CaptureSession
 from solver.take import TakeSource, build_prior
 
@@ -97,7 +97,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
                     f"({s.last_lost} lost, mean reprojection {s.last_error_px:.2f} px)"
                     + (f"; {warning}" if warning else "")
                     + (f"; quality report {report[0].name}" if report else "")
-                    + (f"; rest from {result.neutral_source}" if result.neutral_source else "")
+                    + (f"; rest from {rest_note(result)}" if result.neutral_source else "")
                     + ("; solved on the performer's face (actor calibration: "
                        f"mean landmark offset {result.actor_report.offset_mean:.2f})"
                        if result.actor_report is not None else ""))
@@ -116,6 +116,14 @@ def write_quality_beside_blend(result, action_name: str) -> list:
         return []
     folder = Path(bpy.data.filepath).parent
     return result.write_quality(folder / f"{bpy.path.clean_name(action_name)}.csv")
+
+
+def rest_note(result) -> str:
+    """Where the solve's rest came from and, for a rest it found, the clip frames (1-based, as
+    *Neutral Frames* takes them) it stands for."""
+    if result.neutral_source == "marked frames" or result.rest_frames is None or not len(result.rest_frames):
+        return result.neutral_source
+    return f"{result.neutral_source}, at rest in clip frames {format_frame_list(result.rest_frames + 1)}"
 
 
 def marked_neutral_frames(s) -> list[int] | None:
@@ -151,21 +159,9 @@ class FACECAP_OT_mark_neutral(bpy.types.Operator):
                                f"(clip frames 1–{int(movie.frame_duration)}); move it onto a frame of the take")
         marked = set(parse_frame_list(s.neutral_frames, "Neutral Frames")) if s.neutral_frames.strip() else set()
         marked.add(frame)
-        s.neutral_frames = compact_frame_list(sorted(marked))
+        s.neutral_frames = format_frame_list(marked, limit=None)
         self.report({"INFO"}, f"neutral frames: {s.neutral_frames}")
         return {"FINISHED"}
-
-
-def compact_frame_list(frames: list[int]) -> str:
-    """``[1, 2, 3, 7]`` → ``"1-3, 7"`` (sorted input)."""
-    parts, start = [], None
-    for i, f in enumerate(frames):
-        if start is None:
-            start = f
-        if i + 1 == len(frames) or frames[i + 1] != f + 1:
-            parts.append(str(f) if f == start else f"{start}-{f}")
-            start = None
-    return ", ".join(parts)
 
 
 class FACECAP_OT_jump_to_frame(bpy.types.Operator):

@@ -31,7 +31,7 @@ def take(tmp_path):
     return dict(scene=scene, obj=obj, rig=rig, pts=pts, cam=cam, clip=clip, video=video)
 
 
-def _solver_reference(take, prior=None, neutral_frames=None):
+def _solver_reference(take, prior=None, neutral_frames=None, with_result=False):
     """What the solver itself gives on the same landmarks (the add-on must key exactly this): the
     capture session with the scene's settings (a whole take: fixed-interval smoothing) and, without a
     prior file, the bundled default prior."""
@@ -52,7 +52,8 @@ def _solver_reference(take, prior=None, neutral_frames=None):
     source = TakeSource.from_arrays(pts, np.arange(T) / FPS, fps=FPS)
     source.neutral_frames = neutral_frames
     result = CaptureSession(rig, take["cam"], prior, settings).run(source)
-    return [type("Frame", (), {"weights": w})() for w in result.weights]
+    frames = [type("Frame", (), {"weights": w})() for w in result.weights]
+    return (frames, result) if with_result else frames
 
 
 def test_register_panels_and_operators():
@@ -89,7 +90,7 @@ def test_solve_bake_keys_equal_solver_weights_at_true_time(take):
     assert action.name == "take01"                                    # named after the take
     if compat.layered_actions():
         assert key.animation_data.action_slot.name_display == "take01"
-    ref = _solver_reference(take)
+    ref, found = _solver_reference(take, with_result=True)
     ref_w = np.array([r.weights for r in ref])
     curves = keyframes.read_shape_key_curves(action, key)
     times = np.arange(T) / FPS
@@ -100,6 +101,12 @@ def test_solve_bake_keys_equal_solver_weights_at_true_time(take):
         np.testing.assert_allclose(fr, expected_frames, atol=1e-4)
         np.testing.assert_allclose(val, ref_w[:, j], atol=1e-4)
     assert take["scene"].facecap.last_error_px >= 0
+    # the rest it found is told in clip frames (1-based), as Neutral Frames takes them
+    from solver.options import parse_frame_list
+
+    assert found.neutral_source not in (None, "marked frames") and len(found.rest_frames)
+    told = take["scene"].facecap.status.split("at rest in clip frames ")[1].split(";")[0]
+    assert parse_frame_list(told) == sorted(found.rest_frames + 1)
     # clip overlay: the solved landmarks, projected, as locked FaceCapFit tracks over the footage
     _, fit = scene_io.read_landmark_tracks(take["clip"], T, scene_io.FIT_PREFIX)
     assert np.median(np.linalg.norm(fit - take["pts"], axis=2)) < 2.0
@@ -109,10 +116,7 @@ def test_solve_bake_keys_equal_solver_weights_at_true_time(take):
 def test_marked_neutral_frames_are_marked_from_the_playhead_and_solved_with(take):
     import cv2
 
-    from facecap_addon.operators.solve import compact_frame_list
-
     s, scene = take["scene"].facecap, take["scene"]
-    assert compact_frame_list([1, 2, 3, 7, 9, 10]) == "1-3, 7, 9-10"
     for frame in (take["clip"].frame_start, take["clip"].frame_start + 1, take["clip"].frame_start + 2):
         scene.frame_set(frame)
         assert bpy.ops.facecap.mark_neutral() == {"FINISHED"}
@@ -128,6 +132,7 @@ def test_marked_neutral_frames_are_marked_from_the_playhead_and_solved_with(take
     ref_w = np.array([r.weights for r in _solver_reference(take, neutral_frames=[0, 1, 2])])  # video frames
     for j, name in enumerate(scene_io.solve_selection(take["obj"])[0]):
         np.testing.assert_allclose(curves[name][1], ref_w[:, j], atol=1e-4)
+    assert "rest from marked frames" in s.status and "at rest in clip frames" not in s.status
     s.neutral_frames = "1-x"
     with pytest.raises(RuntimeError, match="Neutral Frames"):
         bpy.ops.facecap.solve_bake()
