@@ -240,7 +240,7 @@ FLAG_RANGES: dict[str, Range] = {
     "--top": Range(int, 0, 10**6),
     "--gt-frame": Range(int, 0, 10**9),
     "--heatmap-frames": Range(int, 0, 10**9),
-    "--pattern": Range(int, 2, 100),                          # inner corners per side of a checkerboard
+    "--pattern": Range(int, 3, 100),                          # inner corners per side of a checkerboard
     "--square": Range(float, 0.0, 1e6, above=True),
     "--max-views": Range(int, 3, 1000),
     "--fps": Range(float, 0.0, 1000.0, above=True),
@@ -250,7 +250,8 @@ FLAG_RANGES: dict[str, Range] = {
     "--ref-iod": Range(float, 16.0, 256.0),                   # × the AAM's scales 0.5–1: 8–256 px
     "--beta": Range(float, 0.0, 1e6),
     "--eps": Range(float, 0.0, 1e6, above=True),
-    "--bandwidth-scale": Range(float, 0.0, 1e3, above=True),
+    "--bandwidth-scale": Range(float, 1e-3, 1e3),          # 1e-160 overflowed the KDE, and its prior was unusable
+    "--sigmas": Range(float, 0.0, 1e3),                       # bench: pixel noise levels
     "--min-std": Range(float, 0.0, 1e3, above=True),
     "--bench-frames": Range(int, 0, 10**9),                   # bench --frames (0 = all)
     "--stride": Range(int, 1, 10**6),
@@ -357,6 +358,11 @@ def settings_from_args(args: argparse.Namespace, base: CaptureSettings | None = 
 
 
 # ------------------------------------------------------------------------ frame lists
+#: :func:`parse_frame_list` refuses a range of this many frames or more: expanded, a range is a
+#: list (``0-99999999999999`` took the machine's 24 GB before the kernel ended it).
+MAX_FRAME_RANGE = 1_000_000
+
+
 def parse_frame_list(text: str, what: str = "frames") -> list[int]:
     """``"1, 5, 10-12"`` → ``[1, 5, 10, 11, 12]`` (sorted, unique; ranges inclusive), with a clear
     error naming ``what`` for anything else. Frame numbers are the interface's own (0-based on the
@@ -373,6 +379,10 @@ def parse_frame_list(text: str, what: str = "frames") -> list[int]:
         try:
             if "-" in part.lstrip("-"):
                 a, b = (int(x) for x in part.split("-", 1))
+                if abs(b - a) >= MAX_FRAME_RANGE:
+                    raise FacecapError(f"{what}: {part!r} spans {abs(b - a) + 1:,} frames, more than any take "
+                                       f"({MAX_FRAME_RANGE:,} frames is over 9 hours at 30 fps); give the "
+                                       "frames of the take, e.g. '0-15, 240'")
                 out.update(range(min(a, b), max(a, b) + 1))
             else:
                 out.add(int(part))

@@ -78,6 +78,24 @@ class Scene:
     name: str = ""
 
 
+def _extra_method(text: str) -> tuple[str, float | None]:
+    """``--extra`` ``"gaussian=8"`` → ``("gaussian", 8.0)``, ``"neglog"`` → ``("neglog", None)``."""
+    from ..prior.terms import METHODS
+
+    method, _, lam = text.partition("=")
+    if method not in METHODS:
+        raise FacecapError(f"--extra {text!r}: the method must be one of {', '.join(METHODS)}")
+    if not lam:
+        return method, None
+    try:
+        value = float(lam)
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value) or value <= 0:
+        raise FacecapError(f"--extra {text!r}: λ must be a number > 0 (e.g. gaussian=8)")
+    return method, value
+
+
 def load_bench_rig(data: Path):
     """ICT-FaceKit from the shared data folder ``data``, with its 68 landmark vertices and vertex
     regions (its ``vertex_indices.json``: the face region is ``idx_to_fitting_verts``)."""
@@ -284,6 +302,7 @@ def _frames(args, n: int) -> slice:
 
 def run(args) -> int:
     """Run ``python -m solver bench`` with the parsed arguments; returns the exit code."""
+    extras = [_extra_method(e) for e in args.extra or []]    # checked before the work, not after it
     from ..paths import shared_data_dir
     from ..prior.terms import FACECAP_DEFAULT, make_prior
 
@@ -347,10 +366,9 @@ def run(args) -> int:
                      make_prior(paper_kde, "paper", lam_paper, tau=0.0), regions),
             evaluate("(d) facecap default", rig, camera, test_scene, noisy, make_prior(kde), regions),
         ]
-        for extra in args.extra or []:
-            method, _, lam = extra.partition("=")
+        for extra, (method, lam) in zip(args.extra or [], extras):
             rows.append(evaluate(f"    {extra}", rig, camera, test_scene, noisy,
-                                 make_prior(kde, method, float(lam) if lam else None), regions))
+                                 make_prior(kde, method, lam), regions))
         if getattr(args, "with_neutral_calibration", False):
             rows.append(evaluate("    (d) + neutral calibration", rig, camera, test_scene, noisy, make_prior(kde),
                                  regions, dataclasses.replace(BENCH_SETTINGS, neutral_calibration="auto")))
@@ -374,7 +392,8 @@ def register(subparsers) -> None:
     p.add_argument("--tune-every", type=number("--tune-every"), default=CHUNK_EVERY,
                    help=f"tune (b), (c) on {CHUNK}-frame excerpts of the training takes every N frames "
                         f"(default {CHUNK_EVERY})")
-    p.add_argument("--sigmas", nargs="+", default=list(SIGMAS), help="pixel noise levels (default 1 2 4)")
+    p.add_argument("--sigmas", nargs="+", type=number("--sigmas"), default=list(SIGMAS),
+                   help="pixel noise levels (default 1 2 4)")
     p.add_argument("--ridge-lambda", type=number("--ridge-lambda"), help="skip tuning (b): use this λ")
     p.add_argument("--paper-lambda", type=number("--paper-lambda"),
                    help="skip tuning (c): use this λ (relative: λ/P at the median training frame)")
