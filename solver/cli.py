@@ -13,7 +13,7 @@ import importlib
 import sys
 
 from .commands import add_version_argument, use_plain_help
-from .errors import FacecapError, one_line, print_warnings_as_lines
+from .errors import FacecapError, one_line, os_error_line, print_warnings_as_lines
 from .fileio import Terminated, exit_code, interrupts_as_exceptions, release_after_interrupt
 
 # Modules that register sub-commands. A module missing here is simply not offered.
@@ -80,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args) or 0)
     except FacecapError as exc:
         print(f"error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:      # what the file system refused (a name too long, a full disk …)
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)

@@ -50,6 +50,20 @@ def one_line(text) -> str:
     return "".join(out)
 
 
+def os_error_line(exc: OSError) -> str:
+    """What the file system refused, as one line naming the file (a name too long for the file
+    system, a full disk, a path through a file …) and how to go on.
+
+    >>> os_error_line(OSError(36, "File name too long", "/tmp/" + "x" * 300))[:40]
+    'File name too long: /tmp/xxxxxxxxxxxxxxx'
+    """
+    name = exc.filename if exc.filename is not None else ""
+    shown = str(name) if len(str(name)) <= 120 else f"{str(name)[:60]}…{str(name)[-40:]}"
+    what = exc.strerror or type(exc).__name__
+    return one_line(f"{what}: {shown} (check the path and that the disk has room)" if shown else
+                    f"{what} (a file could not be read or written; check the paths and the disk)")
+
+
 def print_warnings_as_lines(prefix: str = "warning: "):
     """A context manager under which every warning is printed as one plain line on stderr: a
     :class:`FacecapWarning` as ``prefix + message`` (each time it is raised), any other (NumPy's,
