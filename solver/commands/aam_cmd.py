@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
@@ -55,6 +56,7 @@ def run(args) -> int:
     """Run ``python -m solver train-aam`` with the parsed arguments; returns the exit code."""
     from ..landmarks.aam import AAM, select_training_frames
     from ..landmarks.io import read_landmarks
+    from ..landmarks.screening import screened
     from ..landmarks.video import open_video
 
     from ..fileio import check_output_path
@@ -72,6 +74,9 @@ def run(args) -> int:
         raise InputFileError(f"{args.landmarks}: no landmark frames")
     check_track_for_video(track, reader.width, reader.height, reader.frame_count, None, not reader.is_video,
                           args.landmarks, args.video)
+    track, note = screened(track, args.landmarks)
+    if note:
+        print(f"warning: {note}", file=sys.stderr)
     row_of = {int(f): i for i, f in enumerate(track.frames)}
     lost = track.lost
 

@@ -82,13 +82,16 @@ def _from_scan(args, rig):
 def _from_landmarks(args, rig):
     from ..actor.calibration import fit_actor_from_landmarks
     from ..landmarks.io import read_landmarks
+    from ..landmarks.screening import screened
     from ..options import parse_frame_list
     from ..take import build_prior, resolve_camera
     from ..settings import CaptureSettings
 
     if args.scan_landmarks or args.scan_units:
         raise FacecapError("--scan-landmarks and --scan-units go with --scan")
-    track = read_landmarks(args.landmarks)
+    track, note = screened(read_landmarks(args.landmarks), args.landmarks)
+    if note:
+        print(f"warning: {note}", file=sys.stderr)
     camera = resolve_camera(args.camera, track.image_size)
     settings = CaptureSettings(jaw_mode=args.jaw_mode)
     from ..prior.default import prior_label

@@ -19,6 +19,12 @@ import numpy as np
 from ..errors import FacecapError
 from .source import N_POINTS, LandmarkSource, _to_gray, box_from_points, box_iou, choose_face
 
+#: Neither dlib detector runs on an image (after its downscale) with a side below this: no face
+#: they can find fits (HOG's window is 80 px, the CNN's smallest face ~40 px), and dlib's CNN
+#: fails on such images — a Python error on a 2×2 frame, a native heap corruption that ended the
+#: process on a 16×2000 one (a hostile-input sweep).
+MIN_DETECT_SIDE = 40
+
 
 _DLIB_CACHE: dict[str, Any] = {}
 
@@ -203,6 +209,8 @@ class DlibSource(LandmarkSource):
 
     def _hog(self, gray: np.ndarray, max_side: int, upsample: int, threshold: float = 0.0) -> np.ndarray:
         s = min(1.0, max_side / max(gray.shape[:2]))
+        if min(gray.shape[:2]) * s < MIN_DETECT_SIDE:
+            return np.zeros((0, 4))
         img = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         rects, scores, _ = self._m["hog"].run(img, upsample, threshold)
         return self._rects_to_boxes(rects, s)
@@ -216,6 +224,8 @@ class DlibSource(LandmarkSource):
             self.cnn_fallback = False
             return np.zeros((0, 4))
         s = min(1.0, self.cnn_max_side / max(gray.shape[:2]))
+        if min(gray.shape[:2]) * s < MIN_DETECT_SIDE:     # no face fits; dlib's CNN fails on it
+            return np.zeros((0, 4))
         img = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         dets = cnn(cv2.cvtColor(img, cv2.COLOR_GRAY2RGB), 0)
         return self._rects_to_boxes([d.rect for d in dets], s)

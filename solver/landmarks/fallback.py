@@ -20,6 +20,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .dlib_source import MIN_DETECT_SIDE
+
 #: The crop is this many times the face box's side, centred on the box (MediaPipe wants context).
 CROP_SCALE = 2.4
 #: Crops are upscaled to at least this side (px) before MediaPipe sees them.
@@ -166,6 +168,8 @@ class FaceBoxFallback:
 def _run(detect, gray: np.ndarray, max_side: int) -> np.ndarray:
     """Boxes (K, 4) in frame pixels from a dlib detector run on ``gray`` downscaled to ``max_side``."""
     s = min(1.0, max_side / max(gray.shape[:2]))
+    if min(gray.shape[:2]) * s < MIN_DETECT_SIDE:
+        return np.zeros((0, 4))
     img = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
     rects = detect(np.ascontiguousarray(img))
     if not len(rects):

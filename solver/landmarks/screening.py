@@ -111,3 +111,28 @@ class LandmarkScreen:
         if step > MAX_SHAPE_STEP:
             return f"shape changed by {step:.2f} face radii from the frame before"
         return None
+
+
+def screened(track, label: str):
+    """``track`` (:class:`~solver.landmarks.io.LandmarkTrack`) with the frames :class:`LandmarkScreen`
+    rejects made lost (NaN), and a one-line note of how many (None when none), for the commands that
+    read a landmark file without solving it frame by frame (``fit-actor``, ``train-aam``): they must
+    not learn a face from points that ``solve`` would refuse as no face."""
+    import copy
+
+    screen = LandmarkScreen(track.image_size)
+    points = track.points.copy()
+    why = {}
+    for k, (frame, pts) in enumerate(zip(track.frames, points)):
+        if np.isfinite(pts).all():
+            reason = screen.check(int(frame), pts)
+            if reason is not None:
+                points[k] = np.nan
+                why.setdefault(reason, []).append(int(frame))
+    if not why:
+        return track, None
+    out = copy.copy(track)
+    out.points = points
+    n = sum(len(v) for v in why.values())
+    reason, frames = max(why.items(), key=lambda kv: len(kv[1]))
+    return out, (f"{label}: {n} frames are no face and were left out (e.g. frame {frames[0]}: {reason})")
