@@ -19,7 +19,7 @@ from typing import Iterable
 
 import numpy as np
 
-from ..errors import FacecapError, InputFileError
+from ..errors import FacecapError, InputFileError, one_line
 from ..fileio import read_input_json
 from ..fileio import MAX_NPZ_BYTES, atomic_write_text, check_input_file
 
@@ -256,6 +256,11 @@ def board_points(pattern: tuple[int, int], square: float) -> np.ndarray:
     return np.hstack([grid * float(square), np.zeros((cols * rows, 1))]).astype(np.float32)
 
 
+#: :func:`calibrate_checkerboard` refuses images with a side below this (OpenCV's adaptive threshold
+#: raises on a 2×2 one, and no board with 3×3 inner corners is seen in fewer pixels).
+MIN_BOARD_IMAGE_SIDE = 16
+
+
 def calibrate_checkerboard(source, pattern: tuple[int, int] = (9, 6), square: float = 1.0,
                            max_views: int = 40, fix_aspect: bool = False) -> CalibrationResult:
     """Calibrate intrinsics from checkerboard views (OpenCV ``calibrateCamera``).
@@ -276,7 +281,14 @@ def calibrate_checkerboard(source, pattern: tuple[int, int] = (9, 6), square: fl
             size = gray.shape[::-1]
         elif gray.shape[::-1] != size:
             raise InputFileError(f"calibration images differ in size ({size} vs {gray.shape[::-1]})")
-        found, corners = cv2.findChessboardCorners(gray, pattern, flags=flags)
+        if min(gray.shape[:2]) < MIN_BOARD_IMAGE_SIDE:   # OpenCV's thresholding fails on it
+            raise InputFileError(f"calibration image {_label} is {gray.shape[1]}x{gray.shape[0]} px: too small "
+                                 f"to show a checkerboard (at least {MIN_BOARD_IMAGE_SIDE} px a side)")
+        try:
+            found, corners = cv2.findChessboardCorners(gray, pattern, flags=flags)
+        except cv2.error as exc:
+            raise InputFileError(f"calibration image {_label}: OpenCV could not search it for the "
+                                 f"checkerboard ({one_line(str(exc).strip().splitlines()[-1])})") from None
         if found:
             corners = cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), criteria)
             corners_all.append(corners)

@@ -228,6 +228,10 @@ def load_manifest(path, kind: str = "solver") -> Manifest:
         for i, take in enumerate(top["takes"]):
             if not isinstance(take, dict):
                 raise InputFileError(f"{path}: take {i + 1}: expected an object of fields, got {take!r}")
+            for where, fields in (("defaults", defaults), (f"take {i + 1}", take)):
+                if not isinstance(fields.get("options") or {}, dict):
+                    raise InputFileError(f"{path}: {where}: 'options' must be an object of solve options "
+                                         f'(e.g. {{"prior_scale": 0.5}}), got {fields["options"]!r}')
             merged = {**defaults, **take, "options": {**(defaults.get("options") or {}), **(take.get("options") or {})}}
             entries.append((f"take {i + 1}", merged))
     else:
@@ -236,6 +240,8 @@ def load_manifest(path, kind: str = "solver") -> Manifest:
     if not isinstance(out_dir, str):
         raise InputFileError(f"{path}: 'output_dir' must be a folder path")
     output_dir = (path.parent / out_dir).resolve()
+    if output_dir.exists() and not output_dir.is_dir():
+        raise InputFileError(f"{path}: 'output_dir' {output_dir} is a file, not a folder; name a folder")
     jobs = [_job(_Entry(path, where, data), output_dir, kind) for where, data in entries]
     if not jobs:
         raise InputFileError(f"{path}: the manifest lists no takes")
