@@ -47,17 +47,25 @@ def case(tmp_path_factory):
     (d / "openface.csv").write_text(header + "\n" + "\n".join(rows) + "\n")
     (d / "dup.csv").write_text("Timecode,BlendShapeCount,jawOpen,mouthClose,JAWOPEN\n"
                                "00:00:00:00.000,3,0.1,0.2,0.3\n")
+    take = {"name": "t", "landmarks": "lm.csv", "rigs": ["rig.npz"]}
+    (d / "man_options.json").write_text(json.dumps({"takes": [{**take, "options": "x"}]}))
+    (d / "man_outdir.json").write_text(json.dumps({"takes": [take], "output_dir": "lm.csv"}))
     return d
 
 
-def _solver(*argv, cwd=None):
+def _solver(*argv, cwd=None, memory_bytes=None):
     from solver.landmarks.native_logs import LEVELS as QUIET_NATIVE_ENV
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     for key in QUIET_NATIVE_ENV:       # as a user's shell: the command must quiet the libraries itself
         env.pop(key, None)
+    def limit():                       # a regression must fail the test, not take the machine's memory
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+
     return subprocess.run([sys.executable, "-m", "solver", *map(str, argv)], capture_output=True, text=True,
-                          env=env, cwd=cwd or ROOT, timeout=300)
+                          env=env, cwd=cwd or ROOT, timeout=300, preexec_fn=limit if memory_bytes else None)
 
 
 def _evaluate(d, *extra):
@@ -100,6 +108,18 @@ def _cases(d):
              "--scan-landmarks", d / "scan.ljson", "--out", d / "actor.npz"], "has no faces"),
         "Live Link column twice": (["train-prior", "--rig", d / "rig.npz", "--captures", d / "dup.csv",
                                     "--out", d / "p2.npz"], "appears 2 times"),
+        # a hostile-input sweep (stop 22): each of these was a traceback, a crash or a machine out of memory
+        "--out name too long": (solve(out=d / ("x" * 300 + ".csv")), "File name too long"),
+        "calibrate --pattern 2x2": (["calibrate", "--images", d, "--pattern", "2x2", "--out", d / "cam3.json"],
+                                    "--pattern: each side"),
+        "train-prior --bandwidth-scale 1e-160": (["train-prior", "--rig", d / "rig.npz", "--captures",
+                                                  d / "train.csv", "--bandwidth-scale", "1e-160",
+                                                  "--out", d / "p3.npz"], "--bandwidth-scale must be"),
+        "bench --sigmas -1": (["bench", "--sigmas", "-1"], "--sigmas must be"),
+        "bench --extra gaussian=abc": (["bench", "--extra", "gaussian=abc"], "λ must be a number > 0"),
+        "run-manifest options not an object": (["run-manifest", d / "man_options.json"],
+                                               "'options' must be an object"),
+        "run-manifest output_dir a file": (["run-manifest", d / "man_outdir.json"], "is a file, not a folder"),
     }
 
 
@@ -149,3 +169,57 @@ def test_mediapipe_start_up_lines_are_silenced(tmp_path):
     r = _solver("landmarks", "--video", video, "--max-frames", "4", "--out", tmp_path / "l.csv")
     assert r.returncode == 0, r.stderr
     assert not any(n in r.stderr for n in NATIVE_NOISE if n != "XNNPACK"), r.stderr
+
+
+# ------------------------------------------------------------------ a hostile-input sweep (stop 22)
+def test_a_frame_range_longer_than_any_take_is_one_error_not_all_the_memory(case):
+    """``--neutral-frames 0-99999999999999`` was expanded into a list: 24 GB, then the kernel ended
+    the process. Run under a 3 GB address-space limit, so that a regression fails here."""
+    from tests.robustness.hostile_helpers import solve_argv
+
+    r = _solver(*solve_argv(case), "--neutral-frames", "0-99999999999999", memory_bytes=3 * 2 ** 30)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "spans" in r.stderr
+
+
+def test_a_take_of_no_faces_teaches_no_actor_and_no_aam(tmp_path):
+    """``fit-actor`` and ``train-aam`` read a landmark file without solving it frame by frame; they
+    screen it as ``solve`` does, so points that are no face (all 0 here) are left out with a
+    warning instead of fitting a rig to them (exit 0) or failing in the triangulation (a traceback)."""
+    from tests.robustness.hostile_helpers import make_rig, write_flat_video, write_track
+
+    rig = make_rig()
+    rig.save(tmp_path / "rig.npz")
+    write_track(tmp_path / "zeros.csv", np.zeros((40, 68, 2)), size=(160, 120))
+    write_flat_video(tmp_path / "flat.mp4", 40)
+    runs = [_solver("fit-actor", "--rig", tmp_path / "rig.npz", "--landmarks", tmp_path / "zeros.csv",
+                    "--no-prior", "--out", tmp_path / "actor.npz"),
+            _solver("train-aam", "--video", tmp_path / "flat.mp4", "--landmarks", tmp_path / "zeros.csv",
+                    "--out", tmp_path / "aam.npz")]
+    for r in runs:
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert "40 frames are no face" in r.stderr and r.stderr.strip().splitlines()[-1].startswith("error: ")
+    assert not (tmp_path / "actor.npz").exists() and not (tmp_path / "aam.npz").exists()
+
+
+def test_a_calibration_image_too_small_for_a_board_is_one_error(tmp_path):
+    import cv2
+
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / f"tiny{k}.png"), np.full((2, 2), 128, np.uint8))
+    r = _solver("calibrate", "--images", tmp_path, "--out", tmp_path / "cam.json")
+    assert r.returncode == 2 and "too small to show a checkerboard" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("size", [(16, 2000), (2, 2)])
+def test_frames_too_small_for_a_face_find_none_and_do_not_crash(tmp_path, size):
+    """A 16×2000 video ended the process with a native heap corruption in dlib's CNN (the default
+    detector's fallback), a 2×2 one with a traceback; they now find no face."""
+    from tests.robustness.hostile_helpers import write_flat_video
+
+    write_flat_video(tmp_path / "v.mp4", 5, size)
+    for detector in ("mediapipe", "dlib"):
+        r = _solver("landmarks", "--video", tmp_path / "v.mp4", "--detector", detector, "--out", tmp_path / "l.csv")
+        assert r.returncode in (0, 2) and "Traceback" not in r.stderr, (detector, r.returncode, r.stderr)
+        assert "no face" in r.stderr
