@@ -243,7 +243,7 @@ FLAG_RANGES: dict[str, Range] = {
     "--pattern": Range(int, 3, 100),                          # inner corners per side of a checkerboard
     "--square": Range(float, 0.0, 1e6, above=True),
     "--max-views": Range(int, 3, 1000),
-    "--fps": Range(float, 0.0, 1000.0, above=True),
+    "--fps": Range(float, 0.01, 1000.0),                     # 1e-300 wrote 300-digit times
     "--max-frames": Range(int, 1, 10**9),
     "--overlay-frames": Range(int, 1, 64),
     "--n-frames": Range(int, 1, 200),                         # the AAM's most training frames

@@ -116,6 +116,8 @@ def _cases(d):
                                                   d / "train.csv", "--bandwidth-scale", "1e-160",
                                                   "--out", d / "p3.npz"], "--bandwidth-scale must be"),
         "bench --sigmas -1": (["bench", "--sigmas", "-1"], "--sigmas must be"),
+        "landmarks --fps 1e-300": (["landmarks", "--video", d, "--fps", "1e-300", "--out", d / "l2.csv"],
+                                   "--fps must be"),
         "bench --extra gaussian=abc": (["bench", "--extra", "gaussian=abc"], "λ must be a number > 0"),
         "run-manifest options not an object": (["run-manifest", d / "man_options.json"],
                                                "'options' must be an object"),
