@@ -17,6 +17,7 @@ import argparse
 import csv
 import io
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -238,6 +239,13 @@ def run(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig, args.landmark_vertices)
     regions = default_regions(rig, _vertex_indices(args))
     evals = evaluate_takes(args, rig, regions)
+    unsolved = [ev.label for ev in evals if ev.lost.all()]
+    if len(unsolved) == len(evals):
+        raise FacecapError(f"{', '.join(unsolved)}: no frame was solved (every one is lost), so there is nothing "
+                           "to compare with the ground truth; solve the take again (its quality report says "
+                           "why frames were lost)")
+    for label in unsolved:
+        print(f"warning: {label}: no frame was solved (every one is lost); its rows are empty", file=sys.stderr)
     common = set(evals[0].frames.tolist())
     for ev in evals[1:]:
         common &= set(ev.frames.tolist())

@@ -290,6 +290,16 @@ def test_evaluate_cli_tables_report_and_heatmap(tmp_path, capsys):
                  "--gt-weights", str(tmp_path / "late.csv")])
     err = capsys.readouterr().err
     assert code == 2 and "do not overlap" in err and len(err.strip().splitlines()) == 1
+    # a take with every frame lost: one line, exit 2 (it printed an empty table with exit 0); beside
+    # a solved take, a warning
+    write_weights_csv(tmp_path / "lost.csv", rig.names, np.full_like(W, np.nan), times)
+    code = main(["evaluate", "--rig", str(rig_path), "--weights", str(tmp_path / "lost.csv"),
+                 "--gt-weights", str(tmp_path / "gt.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "no frame was solved" in err and len(err.strip().splitlines()) == 1
+    code = main(["evaluate", "--rig", str(rig_path), "--weights", str(tmp_path / "a.csv"), str(tmp_path / "lost.csv"),
+                 "--gt-weights", str(tmp_path / "gt.csv")])
+    assert code == 0 and "warning: lost: no frame was solved" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ real data
