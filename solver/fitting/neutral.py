@@ -275,8 +275,9 @@ def pick_rest(costs: dict[str, np.ndarray], trial_states: dict[str, np.ndarray],
 
     Why both: a mean over frames lets a state held through most of the take win by its count — a
     one-off probe, ``single_face.mp4``'s real blink held shut for 4 s: the shut eyes became the
-    rest, eyeBlink 0.00 on them and eyeWide 1.0 / mouthFrown 0.93 on the open face; its widest
-    smile held for 4 s: mouthSmile 0.00, mouthFrown 0.93 (``tests/solver/fitting/test_neutral.py``).
+    rest, eyeBlink 0.00 on them and eyeWide 1.0 / mouthFrown 0.93 on the open face; its strongest
+    smile (frame 67) held for 4 s: mouthSmile 0.00, mouthFrown 0.93 at rest. The tests in
+    ``tests/solver/fitting/test_neutral.py`` hold the shut eyes and the widest mouth.
     Weighting the states alone decides that, but among candidates of one state (the modes over
     every frame and over the first second, both near a true rest) it picked the worse one on
     ``benchmarks/bench_real.py`` (true landmarks, james: neutral mean |w| 0.001 → 0.037).

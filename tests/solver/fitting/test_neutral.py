@@ -225,8 +225,8 @@ def test_eyes_held_shut_for_most_of_a_take_are_not_its_rest(single_face_landmark
 
 @pytest.mark.slow
 def test_a_smile_held_for_most_of_a_take_is_not_its_rest(single_face_landmarks, tmp_path):
-    """The clip's widest smile held for 4 s: before, it became the rest (mouthSmile 0.00 on it,
-    mouthFrown 0.93 and mouthPucker 0.89 on the resting face)."""
+    """The clip's widest mouth (its smile) held for 4 s: before, it became the rest (median
+    mouthSmile 0.004 over the hold)."""
     take, held = _solve_held(single_face_landmarks, tmp_path,
                              lambda p: np.argmax(np.linalg.norm(p[:, 54] - p[:, 48], axis=1)
                                                  / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)))
