@@ -99,17 +99,18 @@ class TakeResult:
     def n_frames(self) -> int:
         return int(self.frames.size)
 
-    def rest_summary(self) -> str | None:
+    def rest_summary(self, first_frame: int = 0, frames: str = "frames") -> str | None:
         """Where neutral calibration's rest came from and, for a rest it found, the frames it took as
-        at rest, for the user to check (``--neutral-frames`` reads the list back); None when it did
-        not run."""
+        at rest, for the user to check (``--neutral-frames`` reads the list back; ``first_frame`` 1
+        and ``frames="clip frames"`` for the Solve panel's 1-based *Neutral Frames*); None when it
+        did not run."""
         from .options import format_frame_list
 
         if self.neutral_source is None:
             return None
         if self.rest_frames is None or not len(self.rest_frames) or self.neutral_source == "marked frames":
             return self.neutral_source
-        return f"{self.neutral_source}, at rest in frames {format_frame_list(self.rest_frames)}"
+        return f"{self.neutral_source}, at rest in {frames} {format_frame_list(self.rest_frames + first_frame)}"
 
     @property
     def n_lost(self) -> int:

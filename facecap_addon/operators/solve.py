@@ -97,7 +97,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
                     f"({s.last_lost} lost, mean reprojection {s.last_error_px:.2f} px)"
                     + (f"; {warning}" if warning else "")
                     + (f"; quality report {report[0].name}" if report else "")
-                    + (f"; rest from {rest_note(result)}" if result.neutral_source else "")
+                    + (f"; rest from {result.rest_summary(1, 'clip frames')}" if result.neutral_source else "")
                     + ("; solved on the performer's face (actor calibration: "
                        f"mean landmark offset {result.actor_report.offset_mean:.2f})"
                        if result.actor_report is not None else ""))
@@ -116,14 +116,6 @@ def write_quality_beside_blend(result, action_name: str) -> list:
         return []
     folder = Path(bpy.data.filepath).parent
     return result.write_quality(folder / f"{bpy.path.clean_name(action_name)}.csv")
-
-
-def rest_note(result) -> str:
-    """Where the solve's rest came from and, for a rest it found, the clip frames (1-based, as
-    *Neutral Frames* takes them) it stands for."""
-    if result.neutral_source == "marked frames" or result.rest_frames is None or not len(result.rest_frames):
-        return result.neutral_source
-    return f"{result.neutral_source}, at rest in clip frames {format_frame_list(result.rest_frames + 1)}"
 
 
 def marked_neutral_frames(s) -> list[int] | None:
