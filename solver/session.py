@@ -222,14 +222,19 @@ class CaptureSession:
         costs, trial_states = {}, {}
         for name, offsets in candidates.items():
             tracker = self._tracker(rig, settings, offsets, prior, lid_closed)
-            solved = [(k, r) for k, r in ((k, tracker.step(frames[k][2] if frames[k][3] is None else None,
-                                                            frames[k][1])) for k in trial) if not r.lost]
+            kept, solved = [], []
+            for k in trial:
+                _, t, pts, reject = frames[k]
+                r = tracker.step(pts if reject is None else None, t)
+                if not r.lost:
+                    kept.append(k)
+                    solved.append(r)
             if not solved:
                 continue
-            energy = np.array([r.prior_energy / 68 if prior is not None else 0.0 for _, r in solved])
-            squared_px = np.array([r.reprojection_error_px ** 2 for _, r in solved])
+            energy = np.array([r.prior_energy / 68 if prior is not None else 0.0 for r in solved])
+            squared_px = np.array([r.reprojection_error_px ** 2 for r in solved])
             costs[name] = np.nan_to_num(energy) + REST_DATA_WEIGHT * squared_px
-            trial_states[name] = state_of[[k for k, _ in solved]]
+            trial_states[name] = state_of[kept]
         if not costs:
             best = "every frame"
         else:
