@@ -617,7 +617,9 @@ def open_eyed_frames(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarr
     ear = both.min(axis=1)
     if not np.isfinite(ear).any():
         return None
-    return np.isfinite(ear) & (ear >= np.nanmedian(ear))
+    # ties within round-off count as open: eyes equally open in every frame (drawn landmarks) read
+    # 1e-15 apart, and a plain ≥ then kept an arbitrary half of them, whichever the BLAS rounded up
+    return np.isfinite(ear) & (ear >= np.nanmedian(ear) * (1.0 - 1e-9))
 
 
 def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None) -> str | None:
