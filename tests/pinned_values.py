@@ -11,11 +11,11 @@ import numpy as np
 
 PINNED = Path(__file__).resolve().parent / "data" / "pinned.json"
 RECORD = os.environ.get("FACECAP_RECORD_PINNED") == "1"
-# Values must agree to this where the libraries are those the values were recorded with (the same
-# algorithms on the same inputs give identical floats; the margin only absorbs the CSV's 10 printed
-# decimals) ...
+# Values must agree to this where the libraries and the CPU are those the values were recorded with
+# (the same algorithms on the same inputs give identical floats; the margin only absorbs the CSV's
+# 10 printed decimals) ...
 ATOL = 2e-10
-# ... and to this with other numpy/scipy/OpenCV releases (the Blender version matrix: numpy 2.5,
+# ... and to this with other numpy/scipy/OpenCV releases or another CPU (the Blender version matrix: numpy 2.5,
 # scipy 1.18 and OpenCV 5.1 round differently, up to 4e-7 in one solve; neutral calibration's two
 # passes, the second on landmark offsets averaged by a mean shift over the rest frames, carry that
 # to 3.4e-5 in the weights and 6.1e-5 in the batch's float32 keys; with the jaw line on fixed
@@ -27,11 +27,26 @@ ENVIRONMENT_KEY = "_environment"
 
 
 def environment() -> dict[str, str]:
-    """The library versions the numbers depend on."""
+    """What the numbers depend on: the library versions and the CPU, whose BLAS kernels (OpenBLAS
+    picks them per CPU) sum in their own order — the same releases on an AMD EPYC and on the CPU
+    the values were first recorded on differ by up to 1.6e-8 (solve_default_prior)."""
     import cv2
     import scipy
 
-    return {"numpy": np.__version__, "scipy": scipy.__version__, "opencv": cv2.__version__}
+    return {"numpy": np.__version__, "scipy": scipy.__version__, "opencv": cv2.__version__, "cpu": cpu()}
+
+
+def cpu() -> str:
+    """The CPU's model name (Linux's ``/proc/cpuinfo``), else the platform's processor string."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _load() -> dict:
