@@ -112,6 +112,13 @@ class TakeResult:
             return self.neutral_source
         return f"{self.neutral_source}, at rest in {frames} {format_frame_list(self.rest_frames + first_frame)}"
 
+    def rest_mask(self) -> np.ndarray | None:
+        """(T,) True on the frames neutral calibration took as the performer's rest
+        (:attr:`rest_frames`); None when it found none."""
+        if self.rest_frames is None or not len(self.rest_frames):
+            return None
+        return np.isin(self.frames, self.rest_frames)
+
     @property
     def n_lost(self) -> int:
         return int(self.lost.sum())

@@ -177,6 +177,8 @@ class CaptureSession:
         else:
             return first           # too little tracked to calibrate on
         head = rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest])
+        if rest.any():   # a blink is a drop from the rest's eyes, not the take's median (eyes shut for most of it)
+            closed = closed_levels(first.landmarks, first.lost, first.times, rest)
         seconds = _time.perf_counter() - t0 + first.solve_seconds
         final = yield from self._solve(iter(frames), len(frames),
                                        self._tracker(rig, settings, offsets, prior, closed),
@@ -422,3 +424,4 @@ def smooth_take_poses(results: list, times: list, settings: CaptureSettings) -> 
             r = results[seg.start + k]
             r.quaternion, r.tvec = qs[k], ts[k]
             r.rvec = np.asarray(quat_to_rvec(qs[k]), np.float64)
+

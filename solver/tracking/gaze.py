@@ -101,6 +101,14 @@ BLINK_MAX_SECONDS = 0.5
 #: they stay so (a look down leaves more: ICT's own lids at full eyeLookDown 0.47, the james scan
 #: moved by it at 0.8 0.45, a real look down ~0.6).
 SURELY_SHUT_RATIO = 0.3
+#: :func:`blinks`: a run of narrowed lids longer than a blink whose median is below this fraction
+#: of the open level is eyes held shut, every frame of it (one-off reads of ``single_face.mp4``'s
+#: blink held shut for 4 s with 0.5 px of noise: its median 0.29 / 0.39 of open with dlib, 0.25 /
+#: 0.36 at its fullest frame with MediaPipe; a look down leaves 0.45 or more, above).
+HELD_SHUT_RATIO = 0.4
+#: :func:`narrowed_runs`: lids that do not come back above this fraction of open between two runs
+#: of shut frames never reopened (a blink reopens to the open level, ±10 %).
+REOPEN_RATIO = 0.7
 EYELOOK_SHAPES = ("eyeLookUpRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight",
                   "eyeLookUpLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft")
 
@@ -521,19 +529,49 @@ def eye_visibility(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray
         return (width / width.max(axis=1, keepdims=True)) ** 2
 
 
-def shut_eyes(ear: np.ndarray) -> np.ndarray:
+def open_levels(ear: np.ndarray, rest: np.ndarray | None = None) -> np.ndarray:
+    """(2,) each eye's open aspect ratio, the level a blink is a drop from: its median over the
+    ``rest`` frames (a (T,) mask: the performer's calibrated rest, :mod:`solver.fitting.neutral`)
+    where that eye is seen there, else over the whole take (NaN for an eye never seen).
+
+    Why the rest: a take whose eyes are shut for most of its frames (a performer crying with her
+    eyes shut) has a shut median, and against it the shut eyes were no blink. ``single_face.mp4``'s
+    blink held shut for 4 s of 6.4 s read eyeBlink 0.85 / 0.82 (MediaPipe; dlib 0.84 / 0.79), the
+    brief blink 0.92 / 0.96 (a one-off probe, ``tests/solver/fitting/test_neutral.py``'s held take;
+    with this, :func:`blinks`' held runs and :func:`solver.tracking.lids.closed_levels`' median of
+    them: 0.91 / 0.96, dlib 0.90 / 0.93).
+
+    >>> ear = np.array([[0.1, 0.1]] * 6 + [[0.3, 0.28]] * 4)
+    >>> open_levels(ear).round(2).tolist(), open_levels(ear, np.arange(10) >= 6).round(2).tolist()
+    ([0.1, 0.1], [0.3, 0.28])
+    """
+    ear = np.asarray(ear, np.float64)
+    out = np.full(ear.shape[1], np.nan)
+    for e in range(ear.shape[1]):
+        col = ear[:, e]
+        at_rest = col[np.asarray(rest, bool)] if rest is not None else col[:0]
+        for values in (at_rest, col):
+            if np.isfinite(values).any():
+                out[e] = float(np.nanmedian(values))
+                break
+    return out
+
+
+def shut_eyes(ear: np.ndarray, open_level: np.ndarray | None = None) -> np.ndarray:
     """(T, 2) True where an eye is shut, from its aspect ratios ``ear`` (T, 2) (:func:`eye_openness`):
-    below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below :data:`BLINK_EAR_RATIO` of its take's
-    median (a blink is a relative drop: eyes differ)."""
+    below :data:`~solver.landmarks.eyes.CLOSED_EAR` or below :data:`BLINK_EAR_RATIO` of its open
+    level (``open_level`` (2,), :func:`open_levels`; None: its take's median; a blink is a relative
+    drop: eyes differ)."""
     from ..landmarks.eyes import CLOSED_EAR
 
     ear = np.asarray(ear, np.float64)
+    level = open_levels(ear) if open_level is None else np.asarray(open_level, np.float64)
     shut = np.zeros(ear.shape, bool)
     for e in range(ear.shape[1]):
         col = ear[:, e]
-        if not np.isfinite(col).any():
+        if not np.isfinite(level[e]):
             continue
-        limit = max(CLOSED_EAR, BLINK_EAR_RATIO * float(np.nanmedian(col)))
+        limit = max(CLOSED_EAR, BLINK_EAR_RATIO * float(level[e]))
         shut[:, e] = np.isfinite(col) & (col < limit)
     return shut
 
@@ -548,10 +586,39 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
 
 
-def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK_MAX_SECONDS) -> np.ndarray:
+def narrowed_runs(shut: np.ndarray, ear: np.ndarray, level: float) -> list[tuple[int, int]]:
+    """:func:`runs` of one eye's ``shut`` frames, joined across gaps in which its aspect ratio
+    ``ear`` never comes back above :data:`REOPEN_RATIO` of its open ``level``: lids held narrowed
+    (a look down, eyes held shut) whose noise crosses the shut line now and then are one run, not
+    many brief blinks.
+
+    Why: a look down held at 0.47 of open with detector-like noise (σ 0.015 on 0.33, as
+    ``single_face.mp4``'s held frame with 0.5 px of noise) crossed :data:`BLINK_EAR_RATIO` every
+    few frames, and its pieces counted as blinks (``tests/solver/tracking/test_gaze.py``).
+
+    >>> shut = np.array([0, 1, 1, 0, 1, 1, 0, 0, 1, 0], bool)
+    >>> ear = np.array([.3, .1, .1, .2, .1, .1, .3, .3, .1, .3])
+    >>> narrowed_runs(shut, ear, 0.3)
+    [(1, 6), (8, 9)]
+    """
+    found = runs(shut)
+    out: list[tuple[int, int]] = []
+    for a, b in found:
+        if out and not (ear[out[-1][1]:a] >= REOPEN_RATIO * level).any():
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
+def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK_MAX_SECONDS,
+           open_level: np.ndarray | None = None) -> np.ndarray:
     """(T, 2) True where an eye blinks or is surely shut: the frames of :func:`shut_eyes` whose run
-    of shut frames lasts at most ``max_seconds``, and any frame below :data:`SURELY_SHUT_RATIO` of
-    its take's median aspect ratio. ``times`` None: every shut frame (no durations known).
+    of narrowed lids (:func:`narrowed_runs`) lasts at most ``max_seconds``, a longer run held below
+    :data:`HELD_SHUT_RATIO` of its open level (its median) and any frame below
+    :data:`SURELY_SHUT_RATIO` of it (``open_level``, :func:`open_levels`; None: its take's median
+    aspect ratio); where one eye is so shut, the other's shut frames too (the eyes shut together).
+    ``times`` None: every shut frame (no durations known).
 
     Why: a blink and a look down both narrow the lids, but only a blink is brief. A one-off probe:
     the rig's own lid points at eyeLookDown 0.8 and 0.5 for 40 frames each (the james scan moved by
@@ -563,23 +630,28 @@ def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK
     ``benchmarks/bench_real.py``'s cached tracks every score was unchanged (MediaPipe and dlib).
     """
     ear = np.asarray(ear, np.float64)
-    shut = shut_eyes(ear)
+    level = open_levels(ear) if open_level is None else np.asarray(open_level, np.float64)
+    shut = shut_eyes(ear, level)
     if times is None:
         return shut
     t = np.asarray(times, np.float64)
     step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     out = np.zeros_like(shut)
     with np.errstate(invalid="ignore"):
-        surely = ear < SURELY_SHUT_RATIO * np.nanmedian(ear, axis=0)
+        surely = ear < SURELY_SHUT_RATIO * level
     for e in range(shut.shape[1]):
-        for a, b in runs(shut[:, e]):
+        for a, b in narrowed_runs(shut[:, e], ear[:, e], level[e]):
             if t[b - 1] - t[a] + step <= max_seconds + 1e-9:
                 out[a:b, e] = True
+            elif np.nanmedian(ear[a:b, e]) < HELD_SHUT_RATIO * level[e]:
+                surely[a:b, e] = True       # held shut: its noise crosses the line, the run does not
+    surely |= surely.any(axis=1, keepdims=True)   # the eyes shut together: one surely shut, both are
     return out | (shut & surely)
 
 
 def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
-                 margin_seconds: float = BLINK_MARGIN_SECONDS) -> np.ndarray | None:
+                 margin_seconds: float = BLINK_MARGIN_SECONDS, rest: np.ndarray | None = None
+                 ) -> np.ndarray | None:
     """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
     reopening. A lid coming down covers the top of the iris, so the detected centre sinks (on
     ``single_face.mp4`` one half-open frame after a blink read as eyeLookDown 0.54 before this
@@ -591,12 +663,13 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
     down narrows the lids as much, and its iris must be read), and every frame within
     ``margin_seconds`` of a shut frame, both ways, is held too (the lids take 2–3 frames at 30 fps
     to close and to open). Gaze is solved for whole takes
-    (:func:`apply_gaze`), so both sides are known. None without landmarks.
+    (:func:`apply_gaze`), so both sides are known. ``rest``: a (T,) mask of the performer's rest
+    frames, whose eyes are the open level (:func:`open_levels`). None without landmarks.
     """
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = blinks(ear, times)
+    shut = blinks(ear, times, open_level=open_levels(ear, rest))
     t = np.asarray(times, np.float64)
     held = shut.copy()
     for e in range(2):
@@ -639,7 +712,7 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     from ..landmarks.io import eyes_rows
 
     E = eyes_rows(result.frames, eyes)
-    held = blink_frames(result.landmarks, result.lost, result.times)
+    held = blink_frames(result.landmarks, result.lost, result.times, rest=result.rest_mask())
     if held is not None:
         E[held] = np.nan      # closing, shut or reopening: the filter holds the gaze through it
     # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected

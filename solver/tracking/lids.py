@@ -125,8 +125,8 @@ class MeasuredTerm:
         return float(E), g, H
 
 
-def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray | None = None
-                  ) -> np.ndarray | None:
+def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray | None = None,
+                  rest: np.ndarray | None = None) -> np.ndarray | None:
     """(2,) each eye's aspect ratio at the take's own fullest blinks: the median over its blinks
     (runs of shut frames, :func:`solver.tracking.gaze.blinks`: with ``times``, only runs short
     enough to be blinks, and eyes held surely shut) of each blink's smallest ratio; NaN for an eye
@@ -139,19 +139,38 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     how far this detector closes this performer's eye; :func:`lid_targets` counts that as shut.
     A take without a blink keeps the rig's closure, so a squint is never stretched into a blink,
     and a held look down (as narrow as a detector's blink) is not taken for one.
+
+    ``rest``: a (T,) mask of the performer's rest frames, whose eyes are the open level a blink
+    drops from (:func:`solver.tracking.gaze.open_levels`; None: the take's median).
     """
-    from .gaze import blinks, eye_openness, runs
+    from .gaze import BLINK_MAX_SECONDS, blinks, eye_openness, open_levels, runs
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = blinks(ear, times)
+    shut = blinks(ear, times, open_level=open_levels(ear, rest))
+    held = _held_runs(times, BLINK_MAX_SECONDS)
     out = np.full(2, np.nan)
     for e in range(2):
         found = runs(shut[:, e])
-        if found:
-            out[e] = float(np.median([np.nanmin(ear[a:b, e]) for a, b in found]))
+        if found:   # a brief blink's level is its fullest frame; eyes held shut, where they are held
+            out[e] = float(np.median([np.nanmedian(ear[a:b, e]) if held(a, b) else np.nanmin(ear[a:b, e])
+                                      for a, b in found]))
     return out
+
+
+def _held_runs(times: np.ndarray | None, max_seconds: float):
+    """``held(start, stop)``: whether frames ``start:stop`` last longer than ``max_seconds``
+    (never without ``times``). Why: the fullest frame of eyes held shut for seconds is their
+    noisiest, not their level — ``single_face.mp4``'s blink held shut for 4 s with 0.5 px of noise
+    read eyeBlink 0.79 / 0.88 against its held run's smallest ratio (MediaPipe; dlib 0.76 / 0.84),
+    0.91 / 0.96 (0.90 / 0.93) against its median (a one-off probe of
+    ``tests/solver/fitting/test_neutral.py``'s held take)."""
+    if times is None or len(times) < 2:
+        return lambda a, b: False
+    t = np.asarray(times, np.float64)
+    step = float(np.median(np.diff(t)))
+    return lambda a, b: bool(t[b - 1] - t[a] + step > max_seconds + 1e-9)
 
 
 def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | None = None,

@@ -214,11 +214,14 @@ def test_eyes_held_shut_for_most_of_a_take_are_not_its_rest(single_face_landmark
     shut. Each candidate rest used to be scored by its mean over the trial frames, so a state held
     in most frames won by its count: the shut eyes became the rest (eyeBlink 0.00 on them,
     eyeWide 1.0 and mouthFrown 0.93 on the open face). Each state of the face now counts once
-    (:func:`solver.fitting.neutral.state_mean`)."""
+    (:func:`solver.fitting.neutral.pick_rest`). And the eyes read fully shut: against the take's
+    median aspect ratio (then shut) the hold was no blink, and its lids read 0.85 / 0.82 against the
+    rig's closure; now against the rest's eyes (:func:`solver.tracking.gaze.open_levels`) it is eyes
+    held shut, at its own level (0.91 / 0.96)."""
     take, held = _solve_held(single_face_landmarks, tmp_path,
                              lambda p: np.argmin([_eye_ratio(q[36:42]) + _eye_ratio(q[42:48]) for q in p]))
     col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
-    assert np.median(take.weights[held][:, col("eyeBlink_L", "eyeBlink_R")]) > 0.7     # shut stays shut
+    assert (np.median(take.weights[held][:, col("eyeBlink_L", "eyeBlink_R")], axis=0) > 0.88).all()   # shut
     assert take.weights[:16, col("eyeWide_L", "eyeWide_R")].max() < 0.3                 # open is not wide
     assert take.weights[:16].mean() < 0.1                                               # rest is rest
 

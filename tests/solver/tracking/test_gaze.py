@@ -392,7 +392,7 @@ def test_a_held_look_down_is_no_blink_but_eyes_held_shut_are():
     times = np.arange(T) / 30.0
     pts = np.tile(face_landmarks()[None, :, :2], (T, 1, 1)).astype(np.float64)
     squeeze = np.ones(T)
-    squeeze[10:13] = [0.35, 0.1, 0.35]        # a blink, 0.1 s
+    squeeze[10:13] = [0.5, 0.1, 0.5]          # a blink, 0.1 s
     squeeze[30:60] = 0.45                     # a look down held 1 s: narrower than the blink rule
     squeeze[90:110] = 0.15                    # eyes held shut 0.7 s
     for k in range(T):
@@ -414,6 +414,60 @@ def test_a_held_look_down_is_no_blink_but_eyes_held_shut_are():
     np.testing.assert_allclose(levels, np.median([ear[11], ear[95]], axis=0), rtol=1e-9)
     assert (closed_levels(pts, lost) <= ear[35] + 1e-12).all()   # no times: the look counted too
 
+
+
+def _held_ear(levels: tuple[float, float], T: int = 180, hold: slice = slice(30, 150), noise: float = 0.015,
+              open_ear: float = 0.33) -> np.ndarray:
+    """(T, 2) eye aspect ratios: open at ``open_ear``, held at ``levels`` × open over ``hold`` with
+    ``noise`` of detector-like jitter on both eyes."""
+    rng = np.random.default_rng(3)
+    ear = np.full((T, 2), open_ear) + rng.normal(0.0, 0.004, (T, 2))
+    ear[hold] = np.asarray(levels) * open_ear + rng.normal(0.0, noise, (hold.stop - hold.start, 2))
+    return ear
+
+
+def test_eyes_shut_for_most_of_a_take_are_shut_against_the_rest_and_through_their_noise():
+    """Eyes held shut for 4 s of a 6 s take (a performer crying with her eyes shut): the take's
+    median is then shut, so against it the shut eyes were no blink. Against the rest's open level
+    (:func:`~solver.tracking.gaze.open_levels`) the held run is eyes held shut, all of it, although
+    its noise crosses the frame-wise line; the eye that reads less shut (MediaPipe's left eye on
+    ``single_face.mp4``: 0.36 of open) is shut with the other. A held look down is not, with the
+    same noise (before :func:`~solver.tracking.gaze.narrowed_runs` its pieces counted as blinks)."""
+    from solver.tracking.gaze import blinks, open_levels
+    from solver.tracking.lids import closed_levels
+
+    times, hold = np.arange(180) / 30.0, slice(30, 150)
+    rest = np.zeros(180, bool)
+    rest[:30] = True
+    ear = _held_ear((0.28, 0.37))
+    level = open_levels(ear, rest)
+    np.testing.assert_allclose(level, 0.33, atol=0.005)
+    assert np.nanmedian(ear, axis=0).max() < 0.15                      # the take's median is shut
+    shut = blinks(ear, times, open_level=level)
+    assert shut[hold].all() and not shut[:30].any() and not shut[150:].any()
+    assert not blinks(ear, times)[hold].all()                          # against the take's median: not
+    look = _held_ear((0.47, 0.47))                                     # a held look down
+    assert not blinks(look, times, open_level=open_levels(look, rest))[hold].any()
+    wink = _held_ear((0.2, 1.0))                                       # one eye shut: only that one
+    shut = blinks(wink, times, open_level=open_levels(wink, rest))
+    assert shut[hold, 0].all() and not shut[:, 1].any()
+    # the shut level of eyes held shut is where they are held, not their noisiest frame
+    levels = closed_levels(_ear_points(ear), np.zeros(180, bool), times, rest)
+    np.testing.assert_allclose(levels, np.median(ear[hold], axis=0), atol=0.01)
+    assert (levels > ear[hold].min(axis=0) + 0.02).all()
+
+
+def _ear_points(ear: np.ndarray) -> np.ndarray:
+    """(T, 68, 2) drawn landmarks whose lids are squeezed to give aspect ratios ``ear`` (T, 2)."""
+    from solver.landmarks.eyes import EYE_POINTS, eye_aspect_ratio
+
+    base = face_landmarks()[:, :2].astype(np.float64)
+    pts = np.tile(base[None], (len(ear), 1, 1))
+    for e, idx in enumerate(EYE_POINTS):
+        idx = list(idx)
+        centre, r0 = base[idx, 1].mean(), eye_aspect_ratio(base[idx])
+        pts[:, idx, 1] = centre + (ear[:, e:e + 1] / r0) * (base[idx, 1] - centre)
+    return pts
 
 def _lid_look_rig() -> Rig:
     """The drawn face with eyeBlink (upper lid onto the lower) and ICT-like eyeLooks: eyeLookDown
