@@ -63,15 +63,23 @@ def solve_argv(job, rig, out: Path) -> list[str]:
     return argv + option_flags(job.options, ("prior_method",) if rig.prior == "ridge" else ())
 
 
+class _RaisingParser(argparse.ArgumentParser):
+    """An argument parser whose errors are raised with argparse's message (its subparsers too),
+    instead of printing usage and exiting."""
+
+    def error(self, message: str):
+        raise FacecapError(message)
+
+
 def _solve_args(argv: list[str]) -> argparse.Namespace:
     from . import solve_cmd
 
-    parser = argparse.ArgumentParser(prog="run-manifest", exit_on_error=False)
+    parser = _RaisingParser(prog="run-manifest")
     solve_cmd.register(parser.add_subparsers())
     try:
         return parser.parse_args(argv)
-    except (argparse.ArgumentError, SystemExit) as exc:   # the manifest was checked: not expected
-        raise FacecapError(f"solve arguments {' '.join(argv[1:])}: {exc}") from None
+    except FacecapError as exc:   # the manifest was checked: not expected
+        raise FacecapError(f"{exc} (solve arguments {' '.join(argv[1:])})") from None
 
 
 def solve_job(job, stage: Path) -> dict:

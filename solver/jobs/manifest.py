@@ -400,7 +400,7 @@ def _prior(e: _Entry, value, options: dict) -> str:
 
 def _options(e: _Entry, options, actor: str) -> dict:
     """Capture settings by field name, typed and checked by :class:`~solver.settings.CaptureSettings`."""
-    from ..options import OPTIONS, field_type
+    from ..options import OPTIONS, check_settings, field_type
     from ..settings import CaptureSettings
 
     if not isinstance(options, dict):
@@ -416,8 +416,8 @@ def _options(e: _Entry, options, actor: str) -> dict:
         raise e.error("options", "actor_calibration contradicts the take's 'actor'; give one of them")
     if actor != "off":
         out["actor_calibration"] = actor
-    try:
-        dataclasses.replace(CaptureSettings(), **out)
+    try:   # checked as solve checks its flags, so a bad value fails here, not when its take runs
+        check_settings(dataclasses.replace(CaptureSettings(), **out))
     except FacecapError as exc:
         raise e.error("options", str(exc)) from None
     return out

@@ -55,6 +55,9 @@ def test_csv_manifest_lists_and_options(folder):
     ({"landmarks": "takes/t00.csv", "options": {"jaw_mod": "fixed"}}, "take 1 (t00)", "options"),
     ({"landmarks": "takes/t00.csv", "options": {"jaw_mode": "wide"}}, "take 1 (t00)", "options"),
     ({"landmarks": "takes/t00.csv", "options": {"smooth_pose": 3}}, "take 1 (t00)", "options"),
+    # out of solve's range: refused up front, not when the take runs (it failed there, with the argument list)
+    ({"landmarks": "takes/t00.csv", "options": {"fit_iterations": -1}}, "take 1 (t00)", "options"),
+    ({"landmarks": "takes/t00.csv", "options": {"prior_scale": float("nan")}}, "take 1 (t00)", "options"),
     ({"landmarks": "takes/t00.csv", "outputs": ["fbx"]}, "take 1 (t00)", "outputs"),
     ({"landmarks": "takes/t00.csv", "outputs": ["actor"]}, "take 1 (t00)", "outputs"),
     ({"landmarks": "takes/t00.csv", "name": "a b"}, "take 1", "name"),
