@@ -218,8 +218,9 @@ def read_livelink_csv(path: str | os.PathLike) -> Take:
         eyes.append([_cell(row[i], path, k, header[i]) if i is not None else 0.0 for i in eye_cols])
         if f_col is not None:
             f = _cell(row[f_col], path, k, "frame")
-            if not (math.isfinite(f) and f == int(f)):
-                raise InputFileError(f"{path}:{k}: column 'frame' has {row[f_col]!r}, expected an integer")
+            if not (math.isfinite(f) and f == int(f) and f >= 0):
+                raise InputFileError(f"{path}:{k}: column 'frame' has {row[f_col]!r}, expected a video frame "
+                                     "number (an integer from 0)")
             frames.append(int(f))
     if not times:
         raise InputFileError(f"{path}: no data rows after the header")
@@ -246,10 +247,13 @@ MAX_VALUE = 1e3
 
 def _checked_times(times: np.ndarray, path: Path) -> np.ndarray:
     """Timecodes as increasing seconds: a take that runs past midnight (a drop of more than 12 h)
-    continues on the next day; any other backwards step is an error (repeats are allowed: the app
-    repeats its first row)."""
+    continues on the next day; any other backwards step is an error, and so are rows that all have
+    one time (repeats are allowed: the app repeats its first row)."""
     wraps = np.concatenate([[0.0], np.cumsum(np.diff(times) < -43200.0)]) * 86400.0
     times = times + wraps
+    if len(times) > 1 and np.ptp(times) == 0:   # repeats are fine, a take that never advances has no timing
+        raise InputFileError(f"{path}: every data row has the Timecode {format_timecode(times[0] % 86400)}; "
+                             "the take needs the time of each row (export it again from Live Link Face)")
     back = np.flatnonzero(np.diff(times) < 0)
     if back.size:
         k = int(back[0]) + 1

@@ -63,6 +63,9 @@ class RetargetReport:
     undriven_targets: list[str]
     unused_sources: list[str]
     missing_sources: dict[str, list[str]] = field(default_factory=dict)
+    #: source channels with no value in any row of the take (an empty column), and the targets
+    #: each drives, which then have no value either
+    empty_sources: dict[str, list[str]] = field(default_factory=dict)
 
     def lines(self, verbose: bool = False) -> list[str]:
         """Human-readable summary (one line per topic; ``verbose`` adds one line per target)."""
@@ -75,6 +78,11 @@ class RetargetReport:
             out.append(f"source channels no target uses: {', '.join(self.unused_sources)}")
         for target, names in self.missing_sources.items():
             out.append(f"rule sources of {target!r} not in the take: {', '.join(names)}")
+        if self.empty_sources:
+            driven = sorted({t for ts in self.empty_sources.values() for t in ts})
+            out.append(f"warning: source channels with no value in any row: {', '.join(self.empty_sources)}; "
+                       f"the target shapes they drive have none either ({_short(driven) or 'none'}: empty "
+                       "cells, or with --format llf what --lost writes, 0 with nothing to hold)")
         if verbose:
             out += [f"  {t} ← {', '.join(s) if s else '(nothing)'}" for t, s in self.drivers.items()]
         return out
@@ -191,7 +199,14 @@ def _short(names, n: int = 5) -> str:
 def retarget(weights, source_names, mapping: Mapping, targets=None) -> RetargetResult:
     """Apply ``mapping`` to (T, S) ``weights`` named ``source_names``; see :class:`Retargeter`."""
     compiled = Retargeter(mapping, source_names, targets)
-    return RetargetResult(list(compiled.target_names), compiled.apply(weights), compiled.report)
+    out = compiled.apply(weights)
+    W = np.asarray(weights, dtype=np.float64)
+    if W.ndim == 2 and len(W):
+        empty = [i for i in range(W.shape[1]) if not np.isfinite(W[:, i]).any()]
+        compiled.report.empty_sources = {
+            compiled.source_names[i]: [t for t, d in compiled.report.drivers.items() if compiled.source_names[i] in d]
+            for i in empty}
+    return RetargetResult(list(compiled.target_names), out, compiled.report)
 
 
 def retarget_take(take, mapping: Mapping, targets=None) -> RetargetResult:

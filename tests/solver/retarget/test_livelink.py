@@ -74,6 +74,7 @@ def test_header_variant_and_eye_columns(tmp_path):
     ("10:00:00:02.000,2,0.2,0.5,0,0,0,0,0,0,0,0\n", r":3: row has 12 cells"),
     ("10:00:00:02.000,2,0.2,abc,0,0,0,0,0,0,0,0,0\n", r":3: column 'JawOpen' has 'abc'"),
     ("10:00:02.000,2,0.2,0.5,0,0,0,0,0,0,0,0,0\n", r":3: bad timecode"),
+    ("10:00:00:00.000,2,0.2,0.5,0,0,0,0,0,0,0,0,0\n", r"every data row has the Timecode 10:00:00:00"),
 ])
 def test_malformed_rows_name_the_line(tmp_path, row, message):
     path = tmp_path / "bad.csv"
@@ -91,6 +92,10 @@ def test_bad_files(tmp_path):
     (tmp_path / "other.csv").write_text("frame,time,x0,y0\n0,0,1,2\n")
     with pytest.raises(InputFileError, match="no 'Timecode' column"):
         read_livelink_csv(tmp_path / "other.csv")
+    (tmp_path / "frame.csv").write_text("Timecode,BlendShapeCount,frame,JawOpen\n10:00:00:00.000,1,0,0.1\n"
+                                        "10:00:00:01.000,1,-5,0.2\n")
+    with pytest.raises(InputFileError, match=r":3: column 'frame' has '-5', expected a video frame number"):
+        read_livelink_csv(tmp_path / "frame.csv")
     (tmp_path / "header.csv").write_text(HEADER)
     with pytest.raises(InputFileError, match="no data rows"):
         read_livelink_csv(tmp_path / "header.csv")

@@ -129,6 +129,10 @@ def test_curves_and_nan_channels():
     m = Mapping(targets=["a", "b"], rules={"a": {"sources": ["x", "y"]}, "b": {"sources": ["y"], "offset": 0.5}})
     out = retarget([[0.2, np.nan], [0.2, 0.4]], ["x", "y"], m).weights
     np.testing.assert_allclose(out, [[np.nan, np.nan], [0.3, 0.9]])  # a NaN channel poisons only its targets
+    report = retarget([[0.2, np.nan], [0.3, np.nan]], ["x", "y"], m).report   # y empty in every row: said
+    assert report.empty_sources == {"y": ["a", "b"]}
+    assert any(line.startswith("warning: source channels with no value in any row: y") for line in report.lines())
+    assert not retarget([[0.2, np.nan], [0.2, 0.4]], ["x", "y"], m).report.empty_sources
 
 
 def test_no_matching_columns_is_an_error_never_zeros():
