@@ -64,13 +64,15 @@ def read_scan_landmarks(source, scan_vertices: np.ndarray | None = None) -> np.n
         path = Path(source)
         data = read_input_json(path, "scan landmark file")
         what = str(path)
-        points = _points_from_json(data, what)
+        points = points_from_json(data, what)
     else:
         points = np.asarray(source)
     return _as_points(points, scan_vertices, what)
 
 
-def _points_from_json(data, what: str) -> np.ndarray:
+def points_from_json(data, what: str) -> np.ndarray:
+    """The points (or vertex indices) of a landmark JSON: a menpo .ljson (its label groups put in
+    iBUG order), ``points``, ``landmarks_3d`` or ``vertex_indices``, or a plain list."""
     if isinstance(data, dict):
         if "groups" in data:                                    # ljson v3
             groups = data["groups"]

@@ -152,9 +152,11 @@ def read_landmarks(path: str | Path, rig) -> Correspondences:
     """68 ground-truth landmarks (vertex indices or 3D points, iBUG order) ↔ the rig's landmark vertices."""
     if rig.landmark_vertices is None:
         raise FacecapError("landmark correspondences need the rig's landmark vertices (--landmark-vertices)")
+    from ..actor.scan_landmarks import points_from_json
+
     data = read_input_json(path, "ground-truth landmark JSON")
-    if isinstance(data, dict) and "groups" in data:          # menpo .ljson
-        data = next(iter(data["groups"].values())).get("landmarks", {}).get("points")
+    if isinstance(data, dict) and "groups" in data:          # menpo .ljson: its label groups in iBUG order
+        data = points_from_json(data, str(path)).tolist()  # (its raw order fit ICT's landmarks at 0.36)
     elif isinstance(data, dict):
         data = data.get("points", data.get("landmarks"))
     arr = np.asarray(data if data is not None else [], dtype=np.float64)
@@ -162,9 +164,24 @@ def read_landmarks(path: str | Path, rig) -> Correspondences:
     if arr.shape == (68,) and np.all(np.mod(arr, 1) == 0):
         return Correspondences(rig_index=lmv, gt_index=arr.astype(np.int64))
     if arr.shape[-2:] == (68, 3) and arr.ndim in (2, 3) and np.isfinite(arr).all():
+        _check_face_points(arr.reshape(-1, 68, 3), rig.neutral[lmv], path)
         return Correspondences(rig_index=lmv, gt_points=arr)
     raise InputFileError(f"{path}: expected 68 vertex indices or 68 [x, y, z] points (iBUG order), "
                          f"got an array of shape {arr.shape}")
+
+
+def _check_face_points(frames: np.ndarray, rig_points: np.ndarray, path) -> None:
+    """Each set of 68 ground-truth points must fit the rig's landmark vertices like a face, as
+    ``fit-actor --scan`` checks a scan's (:func:`solver.actor.scan_landmarks.check_scan_landmarks`):
+    collinear points aligned the ground truth anyhow and reported 32.8 cm."""
+    from ..actor.scan_landmarks import check_scan_landmarks
+
+    for k, points in enumerate(frames):
+        try:
+            check_scan_landmarks(points, np.asarray(rig_points, np.float64))
+        except FacecapError as exc:
+            where = f" (frame {k})" if len(frames) > 1 else ""
+            raise InputFileError(f"{path}: ground-truth landmarks{where}: {exc}") from None
 
 
 def _step(times: np.ndarray) -> float:

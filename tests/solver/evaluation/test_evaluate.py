@@ -304,7 +304,9 @@ def test_evaluate_cli_tables_report_and_heatmap(tmp_path, capsys):
 
 # ------------------------------------------------------------------ real data
 @pytest.mark.slow
-def test_ict_regions_and_james_landmarks(ict_rig):
+def test_ict_regions_and_james_landmarks(ict_rig, tmp_path):
+    from solver.actor.scan_landmarks import IBUG_MIRROR
+
     vij = shared_path("rigs", "ict_facekit", "vertex_indices.json")
     import json
 
@@ -316,6 +318,14 @@ def test_ict_regions_and_james_landmarks(ict_rig):
     assert not np.isin(ict_rig.landmark_vertices[36:48], dropped).any()   # eye corners/lids stay
     corr = read_landmarks(shared_path("scans", "menpo3d_james", "james.ljson"), ict_rig)
     assert corr.gt_points.shape == (68, 3) and corr.rig_index.tolist() == ict_rig.landmark_vertices.tolist()
+    flat = tmp_path / "collinear.json"      # as fit-actor --scan refuses them (it aligned anyhow: 32.8 cm)
+    flat.write_text(json.dumps([[float(k), 2.0 * k, 0.0] for k in range(68)]))
+    with pytest.raises(FacecapError, match="ground-truth landmarks: .*flat or collinear"):
+        read_landmarks(flat, ict_rig)
+    mirrored = ict_rig.neutral[ict_rig.landmark_vertices][IBUG_MIRROR]
+    flat.write_text(json.dumps(mirrored.tolist()))
+    with pytest.raises(FacecapError, match="mirrored"):
+        read_landmarks(flat, ict_rig)
 
 
 def test_correspondence_files(tmp_path):
