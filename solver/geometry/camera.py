@@ -259,6 +259,19 @@ def board_points(pattern: tuple[int, int], square: float) -> np.ndarray:
 #: :func:`calibrate_checkerboard` refuses images with a side below this (OpenCV's adaptive threshold
 #: raises on a 2×2 one, and no board with 3×3 inner corners is seen in fewer pixels).
 MIN_BOARD_IMAGE_SIDE = 16
+#: :func:`calibrate_checkerboard`: views of the board whose tilts differ by less than this (degrees)
+#: cannot measure the focal length (Zhang's method needs planes at different angles): 8 copies of
+#: one board image calibrated with exit 0 to fx = 1707 where the truth is about 310.
+MIN_VIEW_SPREAD_DEG = 5.0
+
+
+def _view_spread_deg(rvecs) -> float:
+    """The largest angle (degrees) between the board's normals in two of its views."""
+    import cv2
+
+    normals = np.array([cv2.Rodrigues(np.asarray(r, np.float64))[0][:, 2] for r in rvecs])
+    cos = np.clip(normals @ normals.T, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos.min())))
 
 
 def calibrate_checkerboard(source, pattern: tuple[int, int] = (9, 6), square: float = 1.0,
@@ -302,7 +315,13 @@ def calibrate_checkerboard(source, pattern: tuple[int, int] = (9, 6), square: fl
         pick = np.linspace(0, len(corners_all) - 1, max_views).round().astype(int)
         corners_all = [corners_all[i] for i in pick]
     cal_flags = cv2.CALIB_FIX_ASPECT_RATIO if fix_aspect else 0
-    rms, K, dist, _r, _t = cv2.calibrateCamera([obj] * len(corners_all), corners_all, size, None, None,
-                                               flags=cal_flags)
+    rms, K, dist, rvecs, _t = cv2.calibrateCamera([obj] * len(corners_all), corners_all, size, None, None,
+                                                  flags=cal_flags)
+    spread = _view_spread_deg(rvecs)
+    if spread < MIN_VIEW_SPREAD_DEG:
+        raise FacecapError(f"calibration: the {len(corners_all)} checkerboard views all show the board at one "
+                           f"angle (its tilt varies by {spread:.1f}°), which leaves the focal length unmeasured "
+                           f"(it came out as fx={K[0, 0]:.0f}); take the board at different tilts, ±20–45° "
+                           "toward each side, in different parts of the image")
     cam = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size[0], size[1], dist.ravel())
     return CalibrationResult(cam, float(rms), len(corners_all), n_images)

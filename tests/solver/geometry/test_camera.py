@@ -108,6 +108,18 @@ def test_calibration_without_boards_is_a_clear_error(tmp_path):
         calibrate_checkerboard(tmp_path / "nope")
 
 
+def test_views_of_the_board_at_one_angle_are_refused():
+    """8 copies of one view (or one tilt moved about) leave the focal length unmeasured: it came
+    out as anything, with exit 0 (fx 1707 where the truth was about 310)."""
+    one = render_board(np.array([0.3, -0.2, 0.1]), np.array([-10.0, -6.0, 50.0]))
+    with pytest.raises(FacecapError, match=r"all show the board at one angle \(its tilt varies by 0.0°\)"):
+        calibrate_checkerboard([one] * 8, pattern=(9, 6), square=2.5)
+    moved = [render_board(np.array([0.3, -0.2, 0.1]), np.array([-10.0 + 3 * k, -6.0 + k, 50.0 + 2 * k]))
+             for k in range(5)]
+    with pytest.raises(FacecapError, match="take the board at different tilts"):
+        calibrate_checkerboard(moved, pattern=(9, 6), square=2.5)
+
+
 def test_checkerboard_calibration_from_array_list():
     res = calibrate_checkerboard(board_views(7, seed=11), pattern=(9, 6), square=2.5)
     assert res.n_views == res.n_images == 7
