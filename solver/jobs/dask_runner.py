@@ -16,7 +16,7 @@ dead attempt left no stamp and no published output. ``distributed`` is imported 
 
 from __future__ import annotations
 
-from ..errors import FacecapError
+from ..errors import FacecapError, one_line
 
 
 def _distributed():
@@ -26,6 +26,37 @@ def _distributed():
         raise FacecapError("--scheduler needs Dask's 'distributed' package: pip install \"facecap[farm]\" "
                            "(or pip install distributed), or run without --scheduler on this machine") from None
     return distributed
+
+
+def _connect(distributed, address: str, timeout: float):
+    """A Dask client of the scheduler at ``address``, or one :class:`FacecapError` within
+    ``timeout`` (+ 5 s). Why a thread: ``Client``'s own timeout covers the connection, not the
+    handshake, and something that accepts the connection but speaks no Dask (a web server on that
+    port) held it for ever (past 120 s); another answer made it allocate exabytes."""
+    import threading
+
+    out: dict = {}
+
+    def connect() -> None:
+        try:
+            out["client"] = distributed.Client(address, timeout=timeout, set_as_default=False)
+        except BaseException as exc:   # reported below, in the caller's thread
+            out["error"] = exc
+
+    worker = threading.Thread(target=connect, name="facecap-dask-connect", daemon=True)
+    worker.start()
+    worker.join(timeout + 5.0)
+    hint = "start it with 'dask scheduler' (it prints its tcp:// address) and check the address"
+    if worker.is_alive():
+        raise FacecapError(f"--scheduler {address}: no Dask scheduler answered within {timeout + 5:.0f} s "
+                           f"(something else listens there?); {hint}")
+    if "error" in out:
+        exc = out["error"]
+        if isinstance(exc, KeyboardInterrupt):
+            raise exc
+        raise FacecapError(f"--scheduler {address}: cannot reach the Dask scheduler "
+                           f"({type(exc).__name__}: {one_line(str(exc)) or 'no message'}); {hint}") from None
+    return out["client"]
 
 
 class DaskPool:
@@ -43,11 +74,7 @@ class DaskPool:
         distributed = _distributed()
         if "://" not in address:
             raise FacecapError(f"--scheduler {address}: give the scheduler's address as tcp://HOST:8786")
-        try:
-            self.client = distributed.Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise FacecapError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it "
-                               "with 'dask scheduler' and check the address") from None
+        self.client = _connect(distributed, address, timeout)
         self._as_completed = distributed.as_completed
 
     def submit(self, fn, *args, key: str | None = None):

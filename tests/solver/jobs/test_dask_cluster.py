@@ -179,3 +179,25 @@ def test_cluster_runs_resumes_and_survives_a_killed_worker(tmp_path, cluster):
     assert {r["status"] for r in _report(out).values()} == {"done"}
     assert all((out / n / "facecap-job.json").read_text() != stamps[n] for n in names)
     _check_outputs(out, names)
+
+
+def test_a_scheduler_address_where_no_dask_answers_is_one_error_within_the_timeout():
+    """Something that accepts the connection but never speaks Dask (a web server on the port) held
+    ``Client`` past 120 s: its timeout covers the connection, not the handshake."""
+    import threading
+
+    from solver.errors import FacecapError
+    from solver.jobs.dask_runner import DaskPool
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen()
+    accepted = []
+    threading.Thread(target=lambda: accepted.append(silent.accept()), daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(FacecapError, match="no Dask scheduler answered within 6 s"):
+            DaskPool(f"tcp://127.0.0.1:{silent.getsockname()[1]}", timeout=1.0)
+    finally:
+        silent.close()
+    assert time.monotonic() - t0 < 30
