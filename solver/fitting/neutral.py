@@ -87,13 +87,31 @@ INNER_LANDMARKS = np.arange(17, 68)
 MODE_BANDWIDTH = 0.5
 #: :func:`rest_candidates`: the take's first this-many seconds make one candidate.
 FIRST_SECONDS = 1.0
-#: :func:`rest_candidates`: k-means clusters of similar frames, each a candidate when it holds at
-#: least :data:`MIN_CLUSTER_FRACTION` of the frames (and 5 frames): a rest is a state the face
-#: returns to, not a few frames in passing (on ``face_noface.mov`` with dlib a 5-frame cluster of a
-#: smile starting, with a low residual, beat the true rest; the true rests of the shared clips hold
-#: 15 % of the frames or more).
+#: :func:`rest_candidates`: up to this many k-means clusters of similar frames (:func:`face_states`).
 CLUSTERS = 4
+#: :func:`state_weights`: a state held in this fraction of the frames is held long enough to be a
+#: rest, and counts as much as any longer one (the true rests of the shared clips hold 15 % of the
+#: frames or more).
 MIN_CLUSTER_FRACTION = 0.15
+#: :func:`rest_candidates`: each cluster of at least this fraction of the frames (and 5 frames) is a
+#: candidate rest. Not fewer frames: a rest is a state the face returns to, not a few frames in
+#: passing (on ``face_noface.mov`` with dlib a 5-frame cluster of a smile starting, with a low
+#: residual, once beat the true rest). Not 15 %: a take that opens with an expression held for 2 s
+#: (a one-off probe: ``single_face.mp4``'s landmarks with its smile or its smiling blink held
+#: before its first frame, as ``tests/solver/fitting/test_neutral.py`` does) has its first second
+#: in that expression and its own rest in 12–14 % of the frames, which was then no candidate: the
+#: rig's neutral (mean |w| 0.101 on the clip's first 16 frames, its held smile 0.66) or the clip's
+#: smile (0.238, the held smile 0.01) was taken; with 8 % (and :data:`BRIEF_REST_MARGIN`),
+#: 0.030–0.041 and 0.92–0.99 with MediaPipe and dlib, and every rest of the shared videos and of
+#: ``benchmarks/bench_real.py`` as before.
+MIN_CANDIDATE_FRACTION = 0.08
+#: :func:`pick_rest`: a rest in a state held briefly (under :data:`MIN_CLUSTER_FRACTION` of the
+#: trial frames) wins only when the take solves clearly better from it, at most this fraction of
+#: the best rest's cost in a state held long. The held-expression probes above: 0.26–0.54 (the
+#: clip's own rest, 12–14 % of the frames); ``benchmarks/bench_real.py``: a passing 13 % cluster at
+#: 0.99 on james_3d (MediaPipe) and above 0.8 on breakingbad (dlib), taken for the rest there with
+#: 8 % and no margin (the jaw then read 0.05 and 0.21).
+BRIEF_REST_MARGIN = 0.8
 #: :func:`rest_candidates`' name of the candidate with no offsets.
 NO_OFFSETS = "the rig's neutral"
 #: :func:`rest_frames`: the fraction of the take's frames nearest the chosen rest taken as at rest
@@ -271,7 +289,8 @@ def pick_rest(costs: dict[str, np.ndarray], trial_states: dict[str, np.ndarray],
     face's state of each of those frames (``trial_states``) and the state the rest lies in
     (``rest_states``). Which state is the rest is decided with each state weighted by
     :func:`state_weights`; then, of the candidates in that state, the one with the least mean
-    cost over the frames wins.
+    cost over the frames wins. A rest in a state held briefly must win clearly
+    (:data:`BRIEF_REST_MARGIN`).
 
     Why both: a mean over frames lets a state held through most of the take win by its count — a
     one-off probe, ``single_face.mp4``'s real blink held shut for 4 s: the shut eyes became the
@@ -290,12 +309,33 @@ def pick_rest(costs: dict[str, np.ndarray], trial_states: dict[str, np.ndarray],
     >>> costs = {"rest": np.r_[[0.0] * 4, [2.0] * 16], "held": np.r_[[5.0] * 4, [0.0] * 16]}
     >>> pick_rest(costs, {"rest": states, "held": states}, {"rest": 0, "held": 1})
     'rest'
+
+    A state held in 2 frames of 20 is brief: its rest must win by :data:`BRIEF_REST_MARGIN`.
+    Narrowly (2.58 against 2.66 from the long state's rest, states weighted) it does not;
+    clearly (1.74) it does:
+
+    >>> states = np.array([0] * 2 + [1] * 18)
+    >>> costs = {"brief": np.r_[[0.0] * 2, [4.3] * 18], "long": np.r_[[2.9] * 2, [2.5] * 18]}
+    >>> pick_rest(costs, {n: states for n in costs}, {"brief": 0, "long": 1})
+    'long'
+    >>> costs["brief"] = np.r_[[0.0] * 2, [2.9] * 18]
+    >>> pick_rest(costs, {n: states for n in costs}, {"brief": 0, "long": 1})
+    'brief'
     """
     def by_state(name: str) -> float:
         w = state_weights(trial_states[name])
         return float((w * costs[name]).sum())
 
+    def brief(name: str) -> bool:     # its state is held in fewer trial frames than a rest is
+        states = trial_states[name]
+        return bool(np.mean(states == rest_states[name]) < MIN_CLUSTER_FRACTION) if len(states) else False
+
     winner = min(costs, key=by_state)
+    held = [n for n in costs if not brief(n)]
+    if brief(winner) and held:
+        rival = min(held, key=by_state)
+        if by_state(winner) > BRIEF_REST_MARGIN * by_state(rival):
+            winner = rival
     same = [n for n in costs if rest_states[n] == rest_states[winner]]
     return min(same, key=lambda n: float(np.mean(costs[n])))
 
@@ -316,7 +356,7 @@ def rest_candidates(samples: np.ndarray, times: np.ndarray, states: np.ndarray |
     if label is not None:
         for c in range(min(CLUSTERS, len(samples) // 5)):
             n = int((label == c).sum())
-            if n >= max(5, MIN_CLUSTER_FRACTION * len(samples)):
+            if n >= max(5, MIN_CANDIDATE_FRACTION * len(samples)):
                 out[f"cluster {c + 1} ({n} frames)"] = landmark_modes(samples[label == c])
     return out
 

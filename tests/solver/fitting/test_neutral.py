@@ -164,10 +164,10 @@ def _eye_ratio(p: np.ndarray) -> float:
     return (np.linalg.norm(p[1] - p[5]) + np.linalg.norm(p[2] - p[4])) / (2 * np.linalg.norm(p[0] - p[3]))
 
 
-def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5) -> slice:
+def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5, at_start: bool = False) -> slice:
     """``src``'s landmark file with the frame ``pick(points (T, 68, 2))`` chooses held for
-    ``seconds`` (repeated, with ``jitter_px`` of detector-like noise on every point); the held
-    frames' slice."""
+    ``seconds`` (repeated, with ``jitter_px`` of detector-like noise on every point) in its place,
+    or ``at_start`` before the take's first frame; the held frames' slice."""
     lines = src.read_text().splitlines()
     names, rows = lines[1].split(","), [r.split(",") for r in lines[2:]]
     xy = [(names.index(f"x{i}"), names.index(f"y{i}")) for i in range(68)]
@@ -177,11 +177,11 @@ def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5) -> slice:
     for r in held:
         for a, b in xy:
             r[a], r[b] = (f"{float(r[c]) + rng.normal(0, jitter_px):.3f}" for c in (a, b))
-    out = rows[:k] + held + rows[k + 1:]
+    out = held + rows if at_start else rows[:k] + held + rows[k + 1:]
     for f, r in enumerate(out):
         r[0], r[1] = str(f), f"{f / 30:.6f}"
     dst.write_text("\n".join(lines[:2] + [",".join(r) for r in out]) + "\n")
-    return slice(k, k + n)
+    return slice(0, n) if at_start else slice(k, k + n)
 
 
 @pytest.fixture(scope="module")
@@ -195,14 +195,14 @@ def single_face_landmarks(tmp_path_factory):
     return out
 
 
-def _solve_held(landmarks, tmp_path, pick):
-    """Solve ``landmarks`` with ``pick``'s frame held for 4 s of the take's 6.4 s as a user does
-    (``solve --landmarks``, the default prior and neutral calibration); (take, held slice)."""
+def _solve_held(landmarks, tmp_path, pick, seconds: float = 4.0, at_start: bool = False):
+    """Solve ``landmarks`` with ``pick``'s frame held for ``seconds`` (4 s: of the take's 6.4 s) as
+    a user does (``solve --landmarks``, the default prior and neutral calibration); (take, held slice)."""
     from solver.cli import main
     from solver.retarget.livelink import read_livelink_csv
     from tests.conftest import shared_path
 
-    held = _held_take(landmarks, tmp_path / "held.csv", pick, 4.0)
+    held = _held_take(landmarks, tmp_path / "held.csv", pick, seconds, at_start=at_start)
     assert main(["solve", "--rig", str(shared_path("rigs", "ict_facekit")), "--landmarks",
                  str(tmp_path / "held.csv"), "--quiet", "--no-quality", "--out", str(tmp_path / "w.csv")]) == 0
     return read_livelink_csv(tmp_path / "w.csv"), held
@@ -230,10 +230,32 @@ def test_eyes_held_shut_for_most_of_a_take_are_not_its_rest(single_face_landmark
 def test_a_smile_held_for_most_of_a_take_is_not_its_rest(single_face_landmarks, tmp_path):
     """The clip's widest mouth (its smile) held for 4 s: before, it became the rest (median
     mouthSmile 0.004 over the hold)."""
-    take, held = _solve_held(single_face_landmarks, tmp_path,
-                             lambda p: np.argmax(np.linalg.norm(p[:, 54] - p[:, 48], axis=1)
-                                                 / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)))
+    take, held = _solve_held(single_face_landmarks, tmp_path, _widest_mouth)
     col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
     assert np.median(take.weights[held][:, col("mouthSmile_L", "mouthSmile_R")]) > 0.7
     assert take.weights[:16, col("mouthFrown_L", "mouthFrown_R", "mouthPucker")].max() < 0.3
     assert take.weights[:16].mean() < 0.1
+
+
+def _widest_mouth(p):
+    return np.argmax(np.linalg.norm(p[:, 54] - p[:, 48], axis=1) / np.linalg.norm(p[:, 45] - p[:, 36], axis=1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("what", ["smile", "blink"])
+def test_a_take_that_opens_with_an_expression_held_still_finds_its_rest(single_face_landmarks, tmp_path, what):
+    """The take opens with an expression held for 2 s (a performer who starts sad and looking
+    down): its first second is then that expression, and single_face's own rest (its first 0.6 s,
+    before the smile it holds for most of the clip) is a state of 12–14 % of the frames. Clusters
+    of under 15 % were no candidate rest, so the rig's neutral (the held smile: mean |w| 0.101 over
+    the clip's first 16 frames, the smile itself 0.66) or the clip's smile (after a held blink:
+    0.238 there, the held smile 0.01) was taken; clusters of 8 % now are
+    (:data:`solver.fitting.neutral.MIN_CANDIDATE_FRACTION`, with
+    :data:`~solver.fitting.neutral.BRIEF_REST_MARGIN`)."""
+    pick = _widest_mouth if what == "smile" else (
+        lambda p: np.argmin([_eye_ratio(q[36:42]) + _eye_ratio(q[42:48]) for q in p]))
+    take, held = _solve_held(single_face_landmarks, tmp_path, pick, seconds=2.0, at_start=True)
+    col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
+    resting = take.weights[held.stop + 4:held.stop + 16]        # the clip's own first frames, settled
+    assert resting.mean() < 0.05, resting.mean()
+    assert np.median(take.weights[held][:, col("mouthSmile_L", "mouthSmile_R")]) > 0.85   # both hold a smile
