@@ -194,10 +194,17 @@ def test_a_scheduler_address_where_no_dask_answers_is_one_error_within_the_timeo
     silent.listen()
     accepted = []
     threading.Thread(target=lambda: accepted.append(silent.accept()), daemon=True).start()
-    t0 = time.monotonic()
-    try:
-        with pytest.raises(FacecapError, match="no Dask scheduler answered within 6 s"):
+    raised = []
+
+    def connect() -> None:   # in a thread, so that a hang fails the test instead of hanging the suite
+        try:
             DaskPool(f"tcp://127.0.0.1:{silent.getsockname()[1]}", timeout=1.0)
-    finally:
-        silent.close()
-    assert time.monotonic() - t0 < 30
+        except FacecapError as exc:
+            raised.append(str(exc))
+
+    worker = threading.Thread(target=connect, daemon=True)
+    worker.start()
+    worker.join(30.0)
+    silent.close()
+    assert not worker.is_alive(), "DaskPool hung on a port where no Dask scheduler answers"
+    assert raised and "no Dask scheduler answered within 6 s" in raised[0], raised
