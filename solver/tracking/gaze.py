@@ -600,11 +600,16 @@ def narrowed_runs(shut: np.ndarray, ear: np.ndarray, level: float) -> list[tuple
     >>> ear = np.array([.3, .1, .1, .2, .1, .1, .3, .3, .1, .3])
     >>> narrowed_runs(shut, ear, 0.3)
     [(1, 6), (8, 9)]
+    >>> ear[3] = np.nan                        # the face lost between them: two runs
+    >>> narrowed_runs(shut, ear, 0.3)
+    [(1, 3), (4, 6), (8, 9)]
     """
     found = runs(shut)
     out: list[tuple[int, int]] = []
     for a, b in found:
-        if out and not (ear[out[-1][1]:a] >= REOPEN_RATIO * level).any():
+        gap = ear[out[-1][1]:a] if out else ear[:0]
+        # a gap with a lost frame (NaN) joins nothing: what the lids did there is not known
+        if out and np.isfinite(gap).all() and (gap < REOPEN_RATIO * level).all():
             out[-1] = (out[-1][0], b)
         else:
             out.append((a, b))

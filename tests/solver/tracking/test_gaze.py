@@ -451,6 +451,11 @@ def test_eyes_shut_for_most_of_a_take_are_shut_against_the_rest_and_through_thei
     wink = _held_ear((0.2, 1.0))                                       # one eye shut: only that one
     shut = blinks(wink, times, open_level=open_levels(wink, rest))
     assert shut[hold, 0].all() and not shut[:, 1].any()
+    lost = _held_ear((1.0, 1.0))                                       # two blinks, the face lost between
+    lost[40:43] = lost[80:83] = 0.45 * 0.33                          # brief, not surely shut
+    lost[43:80] = np.nan
+    shut = blinks(lost, times, open_level=open_levels(lost, rest))
+    assert shut[40:43].all() and shut[80:83].all()                     # a lost gap joins no runs
     # the shut level of eyes held shut is where they are held, not their noisiest frame
     levels = closed_levels(_ear_points(ear), np.zeros(180, bool), times, rest)
     np.testing.assert_allclose(levels, np.median(ear[hold], axis=0), atol=0.01)
