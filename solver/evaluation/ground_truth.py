@@ -170,18 +170,28 @@ def read_landmarks(path: str | Path, rig) -> Correspondences:
                          f"got an array of shape {arr.shape}")
 
 
+#: :func:`_check_face_points`: the loosest fit (RMS after the best similarity, as a fraction of the
+#: rig's eye-corner distance) of ground-truth landmarks to the rig's. Looser than ``fit-actor
+#: --scan``'s 0.2 for a neutral scan: ground truth shows expressions on another face (ICT's own
+#: jawOpen alone fits its neutral at 0.11, a real scan's neutral at 0.086), while what is no face
+#: lies far above (mirrored 0.49, shuffled or random ≥ 0.6: ``solver.actor.scan_landmarks``).
+MAX_GT_LANDMARK_RESIDUAL = 0.4
+
+
 def _check_face_points(frames: np.ndarray, rig_points: np.ndarray, path) -> None:
     """Each set of 68 ground-truth points must fit the rig's landmark vertices like a face, as
-    ``fit-actor --scan`` checks a scan's (:func:`solver.actor.scan_landmarks.check_scan_landmarks`):
-    collinear points aligned the ground truth anyhow and reported 32.8 cm."""
+    ``fit-actor --scan`` checks a scan's (:func:`solver.actor.scan_landmarks.check_scan_landmarks`,
+    with :data:`MAX_GT_LANDMARK_RESIDUAL`): collinear points aligned the ground truth anyhow and
+    reported 32.8 cm."""
     from ..actor.scan_landmarks import check_scan_landmarks
 
     for k, points in enumerate(frames):
         try:
-            check_scan_landmarks(points, np.asarray(rig_points, np.float64))
+            check_scan_landmarks(points, np.asarray(rig_points, np.float64), MAX_GT_LANDMARK_RESIDUAL)
         except FacecapError as exc:
             where = f" (frame {k})" if len(frames) > 1 else ""
-            raise InputFileError(f"{path}: ground-truth landmarks{where}: {exc}") from None
+            said = str(exc).replace("scan landmarks do not fit", "they do not fit", 1)
+            raise InputFileError(f"{path}: ground-truth landmarks{where}: {said}") from None
 
 
 def _step(times: np.ndarray) -> float:
