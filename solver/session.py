@@ -202,6 +202,7 @@ class CaptureSession:
         rest (:func:`rest_frames`; none for the rig's own neutral)."""
         from .fitting.neutral import (
             NO_OFFSETS,
+            eye_opening,
             face_states,
             lifted_residuals,
             nearest_state,
@@ -216,7 +217,9 @@ class CaptureSession:
         if not len(samples):
             return np.zeros((68, 3)), "none (no frame could be measured)", np.zeros(first.n_frames, bool)
         found = face_states(samples)
-        candidates = rest_candidates(samples, first.times[rows[used]], found)
+        opening = eye_opening(first.landmarks, first.lost)
+        candidates = rest_candidates(samples, first.times[rows[used]], found,
+                                     None if opening is None else opening[rows[used]])
         states = np.zeros(len(samples), int) if found is None else found
         state_of = np.full(len(frames), -1)
         state_of[rows[used]] = states

@@ -112,6 +112,16 @@ MIN_CANDIDATE_FRACTION = 0.08
 #: 0.99 on james_3d (MediaPipe) and above 0.8 on breakingbad (dlib), taken for the rest there with
 #: 8 % and no margin (the jaw then read 0.05 and 0.21).
 BRIEF_REST_MARGIN = 0.8
+#: :func:`rest_candidates`: a candidate whose frames hold the narrower eye below this fraction of the
+#: take's open eyes (:func:`eye_opening`) also comes with its eyes open (the mode over the same
+#: frames' open-eyed ones). Why: the states are clusters of the 51 inner points, and the eyes' 12
+#: barely tell a look down from a rest; a take that opened with narrowed lids (a one-off probe:
+#: ``single_face.mp4``'s resting frame with its lid points squeezed to 0.5 of their opening, held 2
+#: or 4 s before the clip) had that look taken for the rest, and the clip's own open eyes read
+#: eyeWide 0.98 on its resting frames (mean |w| 0.077–0.082, both detectors); with the open-eyed
+#: candidates eyeWide 0.03 / 0.15 and 0.016–0.018. A blink's or a smile's frames are a few in a
+#: candidate; a state held narrowed is most of its frames.
+NARROWED_REST = 0.8
 #: :func:`rest_candidates`' name of the candidate with no offsets.
 NO_OFFSETS = "the rig's neutral"
 #: :func:`rest_frames`: the fraction of the take's frames nearest the chosen rest taken as at rest
@@ -340,24 +350,46 @@ def pick_rest(costs: dict[str, np.ndarray], trial_states: dict[str, np.ndarray],
     return min(same, key=lambda n: float(np.mean(costs[n])))
 
 
-def rest_candidates(samples: np.ndarray, times: np.ndarray, states: np.ndarray | None = None
-                    ) -> dict[str, np.ndarray]:
+def eye_opening(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(T,) how open the narrower eye of each frame is against the take's open eyes: its aspect
+    ratio over the 75th percentile of the take's (NaN on lost frames; None without landmarks)."""
+    from ..tracking.gaze import narrower_eye
+
+    narrower = narrower_eye(landmarks, lost)
+    return None if narrower is None else narrower / np.nanpercentile(narrower, 75)
+
+
+def rest_candidates(samples: np.ndarray, times: np.ndarray, states: np.ndarray | None = None,
+                    opening: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Candidate rests, name → (68, 3) offsets, from a take's :func:`lifted_residuals` ``samples``
     (F, 68, 3) at ``times`` (F,): no offsets (the rig's own neutral: a performer with the rig's face,
     or a take that never rests), the :func:`landmark_modes` over every frame, over the first
     :data:`FIRST_SECONDS` and over each of the take's :func:`face_states` (given as ``states``, or
-    found) that holds enough frames."""
-    out = {NO_OFFSETS: np.zeros((68, 3)), "every frame": landmark_modes(samples)}
+    found) that holds enough frames. With each sample's ``opening`` (F,) (:func:`eye_opening`), a
+    candidate whose frames hold the eyes narrowed also comes with its eyes open
+    (:data:`NARROWED_REST`)."""
+    out = {NO_OFFSETS: np.zeros((68, 3))}
+
+    def add(name: str, frames: np.ndarray) -> None:
+        out[name] = landmark_modes(samples[frames])
+        if opening is None or not np.isfinite(opening[frames]).any():
+            return
+        if np.nanmedian(opening[frames]) < NARROWED_REST:
+            open_eyed = frames & (opening >= NARROWED_REST)
+            if open_eyed.sum() >= 5:
+                out[f"{name}, eyes open"] = landmark_modes(samples[open_eyed])
+
+    add("every frame", np.ones(len(samples), bool))
     t = np.asarray(times, np.float64)
     first = t <= t.min() + FIRST_SECONDS
     if first.sum() >= 3:
-        out["first second"] = landmark_modes(samples[first])
+        add("first second", first)
     label = face_states(samples) if states is None else states
     if label is not None:
         for c in range(min(CLUSTERS, len(samples) // 5)):
             n = int((label == c).sum())
             if n >= max(5, MIN_CANDIDATE_FRACTION * len(samples)):
-                out[f"cluster {c + 1} ({n} frames)"] = landmark_modes(samples[label == c])
+                add(f"cluster {c + 1} ({n} frames)", label == c)
     return out
 
 

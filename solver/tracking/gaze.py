@@ -683,17 +683,24 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
     return held
 
 
+def narrower_eye(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
+    """(T,) the aspect ratio of each frame's narrower eye (:func:`eye_openness`; NaN on lost
+    frames); None without landmarks or when no eye is ever seen."""
+    both = eye_openness(landmarks, lost)
+    if both is None:
+        return None
+    ear = both.min(axis=1)
+    return ear if np.isfinite(ear).any() else None
+
+
 def open_eyed_frames(landmarks: np.ndarray | None, lost: np.ndarray) -> np.ndarray | None:
     """The frames whose eyes are at least as open as the take's median (both eye aspect ratios),
     the default "looking into the lens" set: a lid that comes down (a blink starting, a squint, a
     frown) covers the top of the iris, so its detected centre, and the gaze read from it, sinks;
     a median over every frame then puts the zero too low and the open-eyed frames read as looking
     up. None when the take has no landmarks to tell (then every frame counts)."""
-    both = eye_openness(landmarks, lost)
-    if both is None:
-        return None
-    ear = both.min(axis=1)
-    if not np.isfinite(ear).any():
+    ear = narrower_eye(landmarks, lost)
+    if ear is None:
         return None
     # ties within round-off count as open: eyes equally open in every frame (drawn landmarks) read
     # 1e-15 apart, and a plain ≥ then kept an arbitrary half of them, whichever the BLAS rounded up

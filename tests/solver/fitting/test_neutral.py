@@ -164,19 +164,25 @@ def _eye_ratio(p: np.ndarray) -> float:
     return (np.linalg.norm(p[1] - p[5]) + np.linalg.norm(p[2] - p[4])) / (2 * np.linalg.norm(p[0] - p[3]))
 
 
-def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5, at_start: bool = False) -> slice:
+def _held_take(src, dst, pick, seconds: float, jitter_px: float = 0.5, at_start: bool = False,
+               lids: float = 1.0) -> slice:
     """``src``'s landmark file with the frame ``pick(points (T, 68, 2))`` chooses held for
     ``seconds`` (repeated, with ``jitter_px`` of detector-like noise on every point) in its place,
-    or ``at_start`` before the take's first frame; the held frames' slice."""
+    or ``at_start`` before the take's first frame, its lid points squeezed to ``lids`` of their
+    opening (about each eye's centre line); the held frames' slice."""
     lines = src.read_text().splitlines()
     names, rows = lines[1].split(","), [r.split(",") for r in lines[2:]]
     xy = [(names.index(f"x{i}"), names.index(f"y{i}")) for i in range(68)]
     pts = np.array([[[float(r[a]), float(r[b])] for a, b in xy] for r in rows])
     k, n, rng = int(pick(pts)), round(seconds * 30), np.random.default_rng(0)
+    frame = pts[k].copy()
+    for eye in (list(range(36, 42)), list(range(42, 48))):
+        centre = frame[eye, 1].mean()
+        frame[eye, 1] = centre + lids * (frame[eye, 1] - centre)
     held = [list(rows[k]) for _ in range(n)]
     for r in held:
-        for a, b in xy:
-            r[a], r[b] = (f"{float(r[c]) + rng.normal(0, jitter_px):.3f}" for c in (a, b))
+        for (a, b), (x, y) in zip(xy, frame):
+            r[a], r[b] = f"{x + rng.normal(0, jitter_px):.3f}", f"{y + rng.normal(0, jitter_px):.3f}"
     out = held + rows if at_start else rows[:k] + held + rows[k + 1:]
     for f, r in enumerate(out):
         r[0], r[1] = str(f), f"{f / 30:.6f}"
@@ -195,14 +201,14 @@ def single_face_landmarks(tmp_path_factory):
     return out
 
 
-def _solve_held(landmarks, tmp_path, pick, seconds: float = 4.0, at_start: bool = False):
+def _solve_held(landmarks, tmp_path, pick, seconds: float = 4.0, at_start: bool = False, lids: float = 1.0):
     """Solve ``landmarks`` with ``pick``'s frame held for ``seconds`` (4 s: of the take's 6.4 s) as
     a user does (``solve --landmarks``, the default prior and neutral calibration); (take, held slice)."""
     from solver.cli import main
     from solver.retarget.livelink import read_livelink_csv
     from tests.conftest import shared_path
 
-    held = _held_take(landmarks, tmp_path / "held.csv", pick, seconds, at_start=at_start)
+    held = _held_take(landmarks, tmp_path / "held.csv", pick, seconds, at_start=at_start, lids=lids)
     assert main(["solve", "--rig", str(shared_path("rigs", "ict_facekit")), "--landmarks",
                  str(tmp_path / "held.csv"), "--quiet", "--no-quality", "--out", str(tmp_path / "w.csv")]) == 0
     return read_livelink_csv(tmp_path / "w.csv"), held
@@ -259,3 +265,17 @@ def test_a_take_that_opens_with_an_expression_held_still_finds_its_rest(single_f
     resting = take.weights[held.stop + 4:held.stop + 16]        # the clip's own first frames, settled
     assert resting.mean() < 0.05, resting.mean()
     assert np.median(take.weights[held][:, col("mouthSmile_L", "mouthSmile_R")]) > 0.85   # both hold a smile
+
+
+@pytest.mark.slow
+def test_a_take_that_opens_with_narrowed_lids_rests_with_open_eyes(single_face_landmarks, tmp_path):
+    """The take opens with the lids narrowed to half their opening for 2 s (a sad look down) over
+    the clip's resting face. The face's states barely see the eyes, so the look was taken for the
+    rest and the clip's own open eyes read eyeWide 0.98; a candidate now also comes with its eyes
+    open (:data:`solver.fitting.neutral.NARROWED_REST`)."""
+    take, held = _solve_held(single_face_landmarks, tmp_path, lambda p: 5, seconds=2.0, at_start=True, lids=0.5)
+    col = lambda *names: [take.names.index(n) for n in names]  # noqa: E731
+    resting = take.weights[held.stop + 4:held.stop + 16]
+    assert resting[:, col("eyeWide_L", "eyeWide_R")].max() < 0.3
+    assert resting.mean() < 0.05, resting.mean()
+    assert take.weights[held.stop:, col("eyeBlink_L", "eyeBlink_R")].max() > 0.9      # the clip's blink
