@@ -37,16 +37,42 @@ def environment() -> dict[str, str]:
 
 
 def cpu() -> str:
-    """The CPU's model name (Linux's ``/proc/cpuinfo``), else the platform's processor string."""
+    """The CPU's model name (Linux's ``/proc/cpuinfo``, else the platform's processor string) and
+    the kernel set NumPy's OpenBLAS picked for it (``Haswell`` on this AMD EPYC, which has
+    AVX-512: one model name can run different kernels)."""
     import platform
 
+    name = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+                name = line.split(":", 1)[1].strip()
+                break
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    core = _openblas_core()
+    return f"{name} ({core})" if core else name
+
+
+def _openblas_core() -> str | None:
+    """The OpenBLAS kernel set NumPy's bundled OpenBLAS runs (None when it cannot be asked)."""
+    import ctypes
+    import glob
+
+    here = Path(np.__file__).resolve().parent
+    for lib in sorted(glob.glob(str(here.parent / "numpy.libs" / "*openblas*"))
+                      + glob.glob(str(here.parent / "scipy_openblas*" / "lib" / "*openblas*"))):
+        try:
+            handle = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for symbol in ("openblas_get_corename64_", "openblas_get_corename", "scipy_openblas_get_corename64_",
+                       "scipy_openblas_get_corename"):
+            fn = getattr(handle, symbol, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                return fn().decode(errors="replace")
+    return None
 
 
 def _load() -> dict:
