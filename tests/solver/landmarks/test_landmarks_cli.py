@@ -160,3 +160,31 @@ def test_tiles_for_lost_and_found_frames():
     assert found.shape == lost.shape == (64, 64, 3)
     assert (found[..., :] == 255).all(axis=2).sum() > 20  # white point markers drawn
     assert contact_sheet([found, lost, found, lost], columns=3).shape == (128, 192, 3)
+
+
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_an_interrupt_in_the_scores_start_up_is_not_taken_for_no_model(monkeypatch, wrapped):
+    """Ctrl-C or SIGTERM landing while the blendshape scorer starts (its first face imports
+    MediaPipe's Tasks API; an import whose class body runs ``__set_name__`` wraps the interrupt in
+    a RuntimeError) was caught as "scores unavailable", and the take went on to its end. Found by
+    reading the code for a lost SIGTERM (the batch ran on and exited 0 once in a CI simulation), but
+    not that one's cause: its video has no face, so its scorer never starts."""
+    import numpy as np
+
+    from solver.fileio import Terminated
+    from solver.landmarks import scores
+
+    def starting(*args, **kwargs):
+        if not wrapped:
+            raise Terminated()
+        try:
+            raise Terminated()
+        except Terminated as exc:
+            raise RuntimeError("Error calling __set_name__") from exc
+
+    monkeypatch.setattr(scores, "TasksFaceLandmarker", starting)
+    with pytest.raises(Terminated):
+        scores.FrameScorer()(np.zeros((8, 8, 3), np.uint8))
+    monkeypatch.setattr(scores, "TasksFaceLandmarker", lambda *a, **k: (_ for _ in ()).throw(OSError("no model")))
+    scorer = scores.FrameScorer()
+    assert scorer(np.zeros((8, 8, 3), np.uint8)) is None and "no model" in scorer.error_   # still optional
