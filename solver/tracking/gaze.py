@@ -103,7 +103,7 @@ BLINK_MAX_SECONDS = 0.5
 SURELY_SHUT_RATIO = 0.3
 #: :func:`blinks`: a run of narrowed lids longer than a blink whose median is below this fraction
 #: of the open level is eyes held shut, every frame of it (one-off reads of ``single_face.mp4``'s
-#: blink held shut for 4 s with 0.5 px of noise: its median 0.29 / 0.39 of open with dlib, 0.25 /
+#: blink held shut for 4 s with 0.5 px of noise: its median 0.29 / 0.40 of open with dlib, 0.25 /
 #: 0.36 at its fullest frame with MediaPipe; a look down leaves 0.45 or more, above).
 HELD_SHUT_RATIO = 0.4
 #: :func:`narrowed_runs`: lids that do not come back above this fraction of open between two runs
@@ -586,6 +586,18 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
 
 
+def run_seconds(times: np.ndarray):
+    """``lasts(start, stop)``: how long frames ``start:stop`` of a take at ``times`` last, from the
+    first one's time to a frame step (the take's median) past the last one's.
+
+    >>> round(run_seconds(np.arange(10) / 30.0)(2, 5), 6)
+    0.1
+    """
+    t = np.asarray(times, np.float64)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    return lambda a, b: float(t[b - 1] - t[a] + step)
+
+
 def narrowed_runs(shut: np.ndarray, ear: np.ndarray, level: float) -> list[tuple[int, int]]:
     """:func:`runs` of one eye's ``shut`` frames, joined across gaps in which its aspect ratio
     ``ear`` never comes back above :data:`REOPEN_RATIO` of its open ``level``: lids held narrowed
@@ -639,14 +651,13 @@ def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK
     shut = shut_eyes(ear, level)
     if times is None:
         return shut
-    t = np.asarray(times, np.float64)
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    lasts = run_seconds(times)
     out = np.zeros_like(shut)
     with np.errstate(invalid="ignore"):
         surely = ear < SURELY_SHUT_RATIO * level
     for e in range(shut.shape[1]):
         for a, b in narrowed_runs(shut[:, e], ear[:, e], level[e]):
-            if t[b - 1] - t[a] + step <= max_seconds + 1e-9:
+            if lasts(a, b) <= max_seconds + 1e-9:
                 out[a:b, e] = True
             elif np.nanmedian(ear[a:b, e]) < HELD_SHUT_RATIO * level[e]:
                 surely[a:b, e] = True       # held shut: its noise crosses the line, the run does not

@@ -143,34 +143,30 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     ``rest``: a (T,) mask of the performer's rest frames, whose eyes are the open level a blink
     drops from (:func:`solver.tracking.gaze.open_levels`; None: the take's median).
     """
-    from .gaze import BLINK_MAX_SECONDS, blinks, eye_openness, open_levels, runs
+    from .gaze import BLINK_MAX_SECONDS, blinks, eye_openness, open_levels, run_seconds, runs
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
     shut = blinks(ear, times, open_level=open_levels(ear, rest))
-    held = _held_runs(times, BLINK_MAX_SECONDS)
+    lasts = run_seconds(times) if times is not None else (lambda a, b: 0.0)
     out = np.full(2, np.nan)
     for e in range(2):
         found = runs(shut[:, e])
-        if found:   # a brief blink's level is its fullest frame; eyes held shut, where they are held
-            out[e] = float(np.median([np.nanmedian(ear[a:b, e]) if held(a, b) else np.nanmin(ear[a:b, e])
+        if found:
+            out[e] = float(np.median([_shut_level(ear[a:b, e], lasts(a, b) > BLINK_MAX_SECONDS + 1e-9)
                                       for a, b in found]))
     return out
 
 
-def _held_runs(times: np.ndarray | None, max_seconds: float):
-    """``held(start, stop)``: whether frames ``start:stop`` last longer than ``max_seconds``
-    (never without ``times``). Why: the fullest frame of eyes held shut for seconds is their
-    noisiest, not their level — ``single_face.mp4``'s blink held shut for 4 s with 0.5 px of noise
-    read eyeBlink 0.79 / 0.88 against its held run's smallest ratio (MediaPipe; dlib 0.76 / 0.84),
+def _shut_level(ear: np.ndarray, held: bool) -> float:
+    """One run of shut frames' level: a brief blink's fullest frame, eyes held shut where they are
+    held (their median). Why: the fullest frame of eyes held shut for seconds is their noisiest,
+    not their level — ``single_face.mp4``'s blink held shut for 4 s with 0.5 px of noise read
+    eyeBlink 0.79 / 0.88 against its held run's smallest ratio (MediaPipe; dlib 0.76 / 0.84),
     0.91 / 0.96 (0.90 / 0.93) against its median (a one-off probe of
     ``tests/solver/fitting/test_neutral.py``'s held take)."""
-    if times is None or len(times) < 2:
-        return lambda a, b: False
-    t = np.asarray(times, np.float64)
-    step = float(np.median(np.diff(t)))
-    return lambda a, b: bool(t[b - 1] - t[a] + step > max_seconds + 1e-9)
+    return float(np.nanmedian(ear) if held else np.nanmin(ear))
 
 
 def lid_coefficients(rig, columns: list[int], landmark_offsets: np.ndarray | None = None,
