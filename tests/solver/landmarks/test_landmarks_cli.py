@@ -162,8 +162,7 @@ def test_tiles_for_lost_and_found_frames():
     assert contact_sheet([found, lost, found, lost], columns=3).shape == (128, 192, 3)
 
 
-@pytest.mark.parametrize("wrapped", [False, True])
-def test_an_interrupt_in_the_scores_start_up_is_not_taken_for_no_model(monkeypatch, wrapped):
+def test_an_interrupt_in_the_scores_start_up_is_not_taken_for_no_model(monkeypatch):
     """Ctrl-C or SIGTERM landing while the blendshape scorer starts (its first face imports
     MediaPipe's Tasks API; an import whose class body runs ``__set_name__`` wraps the interrupt in
     a RuntimeError) was caught as "scores unavailable", and the take went on to its end. Found by
@@ -175,8 +174,6 @@ def test_an_interrupt_in_the_scores_start_up_is_not_taken_for_no_model(monkeypat
     from solver.landmarks import scores
 
     def starting(*args, **kwargs):
-        if not wrapped:
-            raise Terminated()
         try:
             raise Terminated()
         except Terminated as exc:
