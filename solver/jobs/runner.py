@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ..errors import FacecapError, one_line
-from ..fileio import atomic_write_text
+from ..fileio import atomic_write_text, interrupt_behind
 from .manifest import Job, Manifest
 
 STAMPS = {"solver": "facecap-job.json", "blender": "facecap-job.blender.json"}
@@ -168,11 +168,11 @@ def run_job(job: Job, kind: str, solve: Callable[[Job, Path], dict], force: bool
         stamp_path(job, kind).unlink(missing_ok=True)   # from here on the take is not "done"
         try:
             stats = solve(job, stage)
-        except (FacecapError, OSError, ValueError, RuntimeError, MemoryError) as exc:
-            record = JobRecord(job.name, "failed", wall_s=time.perf_counter() - t0, error=one_line(exc), host=host)
         except Exception as exc:  # a bug in one take must not stop the others: recorded, named
-            record = JobRecord(job.name, "failed", wall_s=time.perf_counter() - t0, host=host,
-                               error=f"internal error {type(exc).__name__}: {one_line(exc)}")
+            interrupt = interrupt_behind(exc)
+            if interrupt is not None:   # Ctrl-C / SIGTERM that landed in code which wrapped it: stop
+                raise interrupt from None
+            record = JobRecord(job.name, "failed", wall_s=time.perf_counter() - t0, error=_failure(exc), host=host)
         else:
             outputs = _publish(stage, job.output_dir)
             record = JobRecord(job.name, "done", stats.get("frames"), stats.get("lost"),
@@ -312,6 +312,14 @@ def run_jobs(jobs: list[Job], kind: str, command: Callable[[Job], list[str]], po
         records[job.name] = record
         log(f"[{n}/{len(futures)}] {summary_line(record)}")
     return [records[j.name] for j in jobs]
+
+
+def _failure(exc: Exception) -> str:
+    """A failed job's one line: the error itself for what a take's input or the machine can cause,
+    "internal error …" naming anything else (a bug)."""
+    if isinstance(exc, (FacecapError, OSError, ValueError, RuntimeError, MemoryError)):
+        return one_line(exc)
+    return f"internal error {type(exc).__name__}: {one_line(exc)}"
 
 
 def summary_line(r: JobRecord) -> str:

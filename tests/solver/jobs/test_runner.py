@@ -65,6 +65,25 @@ def test_a_failing_job_leaves_no_output_and_is_recorded(tmp_path):
     assert run_job(job, "solver", bug).error == "internal error ZeroDivisionError: division by zero"
 
 
+def test_an_interrupt_wrapped_by_the_take_stops_the_job_instead_of_failing_it(tmp_path):
+    """Ctrl-C or SIGTERM can land in code that wraps what it raises (an import turns it into a
+    RuntimeError): the job stops as interrupted, with nothing published and no stamp, instead of
+    being recorded as a failed take and the run going on."""
+    job = load_manifest(make_takes(tmp_path, n_takes=1)).jobs[0]
+
+    def interrupted(job, stage):
+        (stage / "rigA.csv").write_text("half")
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise RuntimeError("Error calling __set_name__ on '_lazy_property' instance") from exc
+
+    with pytest.raises(KeyboardInterrupt):
+        run_job(job, "solver", interrupted)
+    assert [p.name for p in job.output_dir.iterdir()] == []
+    assert read_stamp(job, "solver") is None
+
+
 @pytest.mark.slow
 def test_local_pool_records_failures_skips_resumes_and_forces(tmp_path, capsys):
     manifest = make_takes(tmp_path, n_takes=3, corrupt=(1,))
