@@ -492,6 +492,15 @@ def interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
     return None
 
 
+def reraise_interrupt(exc: BaseException) -> None:
+    """Raise the Ctrl-C / SIGTERM behind ``exc`` (:func:`interrupt_behind`), if there is one: for an
+    ``except Exception`` that handles what it catches (records a failed take, goes on without an
+    optional part) and must not swallow an interrupt that the code it landed in wrapped."""
+    interrupt = interrupt_behind(exc)
+    if interrupt is not None:
+        raise interrupt from None
+
+
 def exit_code(exc: KeyboardInterrupt) -> int:
     """130 for Ctrl-C, 143 for SIGTERM (128 + the signal number, as shells report them)."""
     return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)

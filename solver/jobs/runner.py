@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ..errors import FacecapError, one_line
-from ..fileio import atomic_write_text, interrupt_behind
+from ..fileio import atomic_write_text, reraise_interrupt
 from .manifest import Job, Manifest
 
 STAMPS = {"solver": "facecap-job.json", "blender": "facecap-job.blender.json"}
@@ -169,9 +169,7 @@ def run_job(job: Job, kind: str, solve: Callable[[Job, Path], dict], force: bool
         try:
             stats = solve(job, stage)
         except Exception as exc:  # a bug in one take must not stop the others: recorded, named
-            interrupt = interrupt_behind(exc)
-            if interrupt is not None:   # Ctrl-C / SIGTERM that landed in code which wrapped it: stop
-                raise interrupt from None
+            reraise_interrupt(exc)   # Ctrl-C / SIGTERM that landed in code which wrapped it: stop
             record = JobRecord(job.name, "failed", wall_s=time.perf_counter() - t0, error=_failure(exc), host=host)
         else:
             outputs = _publish(stage, job.output_dir)

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from ..errors import FacecapError
-from ..fileio import interrupt_behind
+from ..fileio import reraise_interrupt
 from .mediapipe_source import TasksFaceLandmarker, _package_dirs, find_task_model
 
 
@@ -109,9 +109,7 @@ class FrameScorer:
             try:
                 self._landmarker = TasksFaceLandmarker(self.static, 1, 0.5, 0.5, model_path=self.model_path)
             except Exception as exc:  # noqa: BLE001 - optional evidence: the landmarks go on without it
-                interrupt = interrupt_behind(exc)
-                if interrupt is not None:   # Ctrl-C / SIGTERM landed in its start-up (an import wraps it)
-                    raise interrupt from None
+                reraise_interrupt(exc)   # Ctrl-C / SIGTERM landed in its start-up (an import wraps it)
                 self.error_ = f"{UNAVAILABLE}: {exc}"
         if self._landmarker is None:
             return None
