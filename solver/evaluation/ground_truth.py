@@ -154,12 +154,9 @@ def read_landmarks(path: str | Path, rig) -> Correspondences:
         raise FacecapError("landmark correspondences need the rig's landmark vertices (--landmark-vertices)")
     from ..actor.scan_landmarks import points_from_json
 
-    data = read_input_json(path, "ground-truth landmark JSON")
-    if isinstance(data, dict) and "groups" in data:          # menpo .ljson: its label groups in iBUG order
-        data = points_from_json(data, str(path)).tolist()  # (its raw order fit ICT's landmarks at 0.36)
-    elif isinstance(data, dict):
-        data = data.get("points", data.get("landmarks"))
-    arr = np.asarray(data if data is not None else [], dtype=np.float64)
+    # read as fit-actor --scan reads a scan's: a menpo .ljson's label groups in iBUG order (its raw
+    # order fit ICT's landmarks at 0.36 of the eye distance), ``points``, ``landmarks``, a plain list
+    arr = points_from_json(read_input_json(path, "ground-truth landmark JSON"), str(path))
     lmv = np.asarray(rig.landmark_vertices, np.int64)
     if arr.shape == (68,) and np.all(np.mod(arr, 1) == 0):
         return Correspondences(rig_index=lmv, gt_index=arr.astype(np.int64))
