@@ -598,6 +598,19 @@ def run_seconds(times: np.ndarray):
     return lambda a, b: float(t[b - 1] - t[a] + step)
 
 
+def brief_run(times: np.ndarray, max_seconds: float = BLINK_MAX_SECONDS):
+    """``brief(start, stop)``: whether frames ``start:stop`` of a take at ``times`` last no longer
+    than ``max_seconds`` (:func:`run_seconds`; a run of just that length counts, however its times
+    round): a blink, not lids held narrowed.
+
+    >>> brief = brief_run(np.arange(30) / 30.0)
+    >>> brief(0, 15), brief(0, 16)
+    (True, False)
+    """
+    lasts = run_seconds(times)
+    return lambda a, b: lasts(a, b) <= max_seconds + 1e-9
+
+
 def narrowed_runs(shut: np.ndarray, ear: np.ndarray, level: float) -> list[tuple[int, int]]:
     """:func:`runs` of one eye's ``shut`` frames, joined across gaps in which its aspect ratio
     ``ear`` never comes back above :data:`REOPEN_RATIO` of its open ``level``: lids held narrowed
@@ -651,13 +664,13 @@ def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK
     shut = shut_eyes(ear, level)
     if times is None:
         return shut
-    lasts = run_seconds(times)
+    brief = brief_run(times, max_seconds)
     out = np.zeros_like(shut)
     with np.errstate(invalid="ignore"):
         surely = ear < SURELY_SHUT_RATIO * level
     for e in range(shut.shape[1]):
         for a, b in narrowed_runs(shut[:, e], ear[:, e], level[e]):
-            if lasts(a, b) <= max_seconds + 1e-9:
+            if brief(a, b):
                 out[a:b, e] = True
             elif np.nanmedian(ear[a:b, e]) < HELD_SHUT_RATIO * level[e]:
                 surely[a:b, e] = True       # held shut: its noise crosses the line, the run does not

@@ -143,19 +143,18 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     ``rest``: a (T,) mask of the performer's rest frames, whose eyes are the open level a blink
     drops from (:func:`solver.tracking.gaze.open_levels`; None: the take's median).
     """
-    from .gaze import BLINK_MAX_SECONDS, blinks, eye_openness, open_levels, run_seconds, runs
+    from .gaze import blinks, brief_run, eye_openness, open_levels, runs
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
     shut = blinks(ear, times, open_level=open_levels(ear, rest))
-    lasts = run_seconds(times) if times is not None else (lambda a, b: 0.0)
+    brief = brief_run(times) if times is not None else (lambda a, b: True)
     out = np.full(2, np.nan)
     for e in range(2):
         found = runs(shut[:, e])
         if found:
-            out[e] = float(np.median([_shut_level(ear[a:b, e], lasts(a, b) > BLINK_MAX_SECONDS + 1e-9)
-                                      for a, b in found]))
+            out[e] = float(np.median([_shut_level(ear[a:b, e], held=not brief(a, b)) for a, b in found]))
     return out
 
 
