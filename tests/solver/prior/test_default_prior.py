@@ -102,6 +102,7 @@ def _assert_same_prior(made: Path, bundled: Path) -> None:
         eb = [make_prior(b, method).value_grad_hess(x)[0] for x in X]
         np.testing.assert_allclose(ea, eb, rtol=rtol, err_msg=method)
 
+
 def test_papers_prior_is_not_flat_at_a_new_performers_rest():
     """The paper's λ/P(α) on the bundled prior: with its own kernels the neutral face lies so far
     out (log P ≈ −800 against a training median of ≈ 130) that the clipped energy is flat there and

@@ -415,7 +415,6 @@ def test_a_held_look_down_is_no_blink_but_eyes_held_shut_are():
     assert (closed_levels(pts, lost) <= ear[35] + 1e-12).all()   # no times: the look counted too
 
 
-
 def _held_ear(levels: tuple[float, float], T: int = 180, hold: slice = slice(30, 150), noise: float = 0.015,
               open_ear: float = 0.33) -> np.ndarray:
     """(T, 2) eye aspect ratios: open at ``open_ear``, held at ``levels`` × open over ``hold`` with
@@ -473,6 +472,7 @@ def _ear_points(ear: np.ndarray) -> np.ndarray:
         centre, r0 = base[idx, 1].mean(), eye_aspect_ratio(base[idx])
         pts[:, idx, 1] = centre + (ear[:, e:e + 1] / r0) * (base[idx, 1] - centre)
     return pts
+
 
 def _lid_look_rig() -> Rig:
     """The drawn face with eyeBlink (upper lid onto the lower) and ICT-like eyeLooks: eyeLookDown
