@@ -427,4 +427,3 @@ def smooth_take_poses(results: list, times: list, settings: CaptureSettings) -> 
             r = results[seg.start + k]
             r.quaternion, r.tvec = qs[k], ts[k]
             r.rvec = np.asarray(quat_to_rvec(qs[k]), np.float64)
-
