@@ -325,12 +325,22 @@ class GazeFilter:
         self.lost = 0
 
     def reset(self) -> None:
+        """Forget the gaze (a face lost for longer than ``max_lost``), but not the vergence: how far
+        the performer's eyes converge is their distance to what they look at, which losing the
+        face does not change (a reset to 0 then read one eye's look as both eyes')."""
         self.conj.reset()
-        self.verg.reset()
         self.lost = 0
 
     def _vergence(self, time) -> float:
-        return self.verg.predict(time)[0] if self.verg.initialized else 0.0
+        """The vergence through a frame without both eyes: held at its last value, within the limits.
+
+        Why held: predicted with its velocity, a vergence that had started to move (a detector's
+        iris drifting as the lids narrow in a smile) kept moving while the eyes were unseen:
+        ``benchmarks/bench_real.py``'s MediaPipe james clip went from 15° to 41° over 35 frames of
+        one or no iris, eyeLookIn 0.77 on one eye and 0.47 on the other, eyes crossed."""
+        if not self.verg.initialized:
+            return 0.0
+        return min(max(self.verg.hold(time)[0], self.limits[0]), self.limits[1])
 
     def step(self, raw: np.ndarray, confidence: np.ndarray, time: float | None = None) -> np.ndarray:
         (ry, rp), (ly, lp) = raw.tolist()
@@ -350,6 +360,7 @@ class GazeFilter:
         if all(seen):
             conj = ((w0 * ry + w1 * ly) / (w0 + w1), (w0 * rp + w1 * lp) / (w0 + w1))
             v = self.verg.update([min(max(ry - ly, self.limits[0]), self.limits[1])], time)[0]
+            v = min(max(v, self.limits[0]), self.limits[1])
             trust = 0.5 * (w0 + w1)
         else:
             v = self._vergence(time)

@@ -97,6 +97,33 @@ def test_filter_couples_the_eyes_so_a_lost_iris_does_not_flip():
     assert np.isnan(out).all()
 
 
+def test_the_vergence_holds_still_through_frames_without_both_eyes():
+    """A detector's iris drifting as the lids narrow starts the vergence moving; then one iris, then
+    both, go unseen. The vergence is held where it was (it used to keep its velocity: 15° → 41°
+    on ``bench_real.py``'s james clip, the eyes crossed), stays within the limits, and survives a
+    reset after the face is lost (it had restarted at 0, giving one eye's look to both)."""
+    f = GazeFilter(30.0)
+    conv = math.radians(4.0)
+    for k in range(30):
+        f.step(np.array([[conv / 2, 0.0], [-conv / 2, 0.0]]), np.ones(2), k / 30)
+    for k in range(30, 40):                       # the right iris drifts inward: 4° → 14°
+        drift = conv / 2 + math.radians(1.0) * (k - 29)
+        out = f.step(np.array([[drift, 0.0], [-conv / 2, 0.0]]), np.ones(2), k / 30)
+    last = out[0, 0] - out[1, 0]
+    for k in range(40, 70):                       # the right iris lost, the left one steady
+        out = f.step(np.array([[np.nan, np.nan], [-conv / 2, 0.0]]), np.array([0.0, 1.0]), k / 30)
+        assert out[0, 0] - out[1, 0] == pytest.approx(last, abs=1e-9)
+    for k in range(70, 75):                       # both lost, briefly
+        out = f.step(np.full((2, 2), np.nan), np.zeros(2), k / 30)
+        assert out[0, 0] - out[1, 0] == pytest.approx(last, abs=1e-9)
+    for k in range(75, 90):                       # lost for longer than max_lost: reset
+        out = f.step(np.full((2, 2), np.nan), np.zeros(2), k / 30)
+    assert np.isnan(out).all()
+    out = f.step(np.array([[np.nan, np.nan], [0.1, 0.0]]), np.array([0.0, 1.0]), 3.0)
+    assert out[1, 0] == pytest.approx(0.1) and out[0, 0] - out[1, 0] == pytest.approx(last, abs=1e-6)
+    assert math.radians(-3.0) <= last <= math.radians(15.0)
+
+
 def test_a_wrong_iris_against_a_steady_one_is_not_averaged_in():
     """dlib's pupil found on a corner reads a gaze 60–100° off while the other eye agrees with the
     track: the filter keeps the consistent eye instead of splitting the difference."""
