@@ -57,6 +57,8 @@ JSON_FORMAT = "facecap-landmarks"
 #: Bounds of a track's frame indices (11 days at 1000 fps) and image sides.
 MAX_FRAME_INDEX = 10**9
 MAX_IMAGE_SIDE = 100_000
+#: Bounds of a track's average frame rate, frames per second (those of ``landmarks --fps``).
+MIN_TRACK_FPS, MAX_TRACK_FPS = 0.01, 1000.0
 
 
 @dataclass
@@ -725,8 +727,8 @@ MAX_ABS_TIME = 1e9
 def check_track(track, source=None):
     """``track`` (a :class:`~solver.landmarks.io.LandmarkTrack`) if its frames are usable as a take,
     else an :class:`InputFileError` saying which row breaks which rule: frame indices ≥ 0 and
-    strictly increasing (no duplicates), times finite and strictly increasing, the image size (if
-    any) whole pixels. Landmark *values* are not judged here: an absurd frame is the session's to
+    strictly increasing (no duplicates), times finite and strictly increasing at an average rate of
+    0.01 to 1000 frames per second, the image size (if any) whole pixels. Landmark *values* are not judged here: an absurd frame is the session's to
     reject, so one bad frame never spoils a take (:mod:`solver.landmarks.screening`).
 
     >>> check_track(LandmarkTrack([0, 2, 1], [0.0, 0.1, 0.2], np.zeros((3, 68, 2))), "L.csv")
@@ -752,6 +754,14 @@ def check_track(track, source=None):
                 f"{label}: row {k + 1} (frame {int(track.frames[k])}) {what} the row before "
                 f"({name} {values[k - 1]:g} → {values[k]:g}); {name} must increase strictly "
                 "(sort the rows and remove duplicates)")
+    if len(track) > 1:   # times in ms or µs (or frame numbers as times) make every later step absurd
+        span = float(track.times[-1] - track.times[0])
+        rate = float(track.frames[-1] - track.frames[0]) / span
+        if not MIN_TRACK_FPS * (1 - 1e-9) <= rate <= MAX_TRACK_FPS * (1 + 1e-9):
+            raise InputFileError(
+                f"{label}: frames {int(track.frames[0])}–{int(track.frames[-1])} span {span:g} s, "
+                f"{rate:.3g} frames per second; a take runs at {MIN_TRACK_FPS:g} to {MAX_TRACK_FPS:g} "
+                "(the 'time' column must be seconds from the take's start, not milliseconds or frames)")
     for side in (track.width, track.height):
         if side is not None and not (isinstance(side, (int, np.integer)) and not isinstance(side, bool)
                                      and 0 < side <= MAX_IMAGE_SIDE):

@@ -145,7 +145,8 @@ def _estimate_fps(times: np.ndarray) -> float:
         return float("nan")
     fps = 1.0 / float(np.median(steps))
     nearest = round(fps)
-    return float(nearest) if abs(fps - nearest) < 0.05 * max(nearest, 1) else fps
+    # never 0: a take slower than 0.5 rows/s (an image folder at --fps 0.02) keeps its own rate
+    return float(nearest) if nearest >= 1 and abs(fps - nearest) < 0.05 * nearest else fps
 
 
 def _cell(text: str, path: Path, line: int, column: str) -> float:

@@ -447,3 +447,26 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     assert ("terminated" if sig == signal.SIGTERM else "interrupted") in stderr and "Traceback" not in stderr
     assert out.read_text() == "old\n"
     assert not list(tmp_path.glob(".L.csv.*")) and not list(tmp_path.glob(".facecap-stage.*"))
+
+
+# ----------------------------------------------------------------------------- a hostile-input sweep (fuzz)
+@pytest.mark.parametrize("step, rate", [(1e6, "1e-06"), (1e-5, "1e+05")])
+def test_times_at_an_absurd_rate_are_one_line(case, capsys, step, rate):
+    """Times 10⁶ s apart ended ``--format llf`` in a ZeroDivisionError (and a manifest's take in
+    'internal error'); 10⁻⁵ s apart were taken for a 100,000 fps take (10⁻⁹ s apart wrote a Live
+    Link file whose every timecode was 00:00:00:00.000)."""
+    write_track(case / "bad.csv", case_points(case), times=np.arange(T) * step)
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, landmarks=case / "bad.csv") + ["--format", "llf"],
+             f"{rate} frames per second", "must be seconds")
+    assert_untouched(case, before)
+
+
+def test_a_take_slower_than_half_a_frame_per_second_resamples(case, capsys):
+    """A take at 0.02 frames/s (an image folder at ``--fps 0.02``) is legal; its Live Link rows
+    were a ZeroDivisionError (its rate was rounded to 0)."""
+    write_track(case / "slow.csv", case_points(case)[:3], times=np.arange(3) * 50.0)
+    code, _out, err = run(capsys, solve_argv(case, landmarks=case / "slow.csv", out="w.csv")
+                          + ["--format", "llf", "--neutral-calibration", "off"])
+    assert code == 0, err
+    assert len(read_livelink_csv(case / "w.csv").times) == 9000     # 150 s at 60 rows/s
