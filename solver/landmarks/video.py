@@ -20,6 +20,7 @@ import contextlib
 import math
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -27,7 +28,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import FacecapWarning, InputFileError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 DEFAULT_FPS = 30.0
@@ -106,6 +107,7 @@ class VideoReader:
         self.auto_rotate = auto_rotate
         self.threads = threads
         self._images: list[Path] | None = None
+        self._warned_short = False
         if not self.path.exists():
             raise InputFileError(f"{self.path}: not found (expected a video file, an image or a folder of images)")
         if self.path.is_dir():
@@ -215,6 +217,7 @@ class VideoReader:
             while True:
                 ok, image = cap.read()
                 if not ok or image is None:
+                    self._check_complete(index)
                     break
                 t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
                 if not math.isfinite(t) or t <= prev:
@@ -226,6 +229,18 @@ class VideoReader:
                 index += 1
         finally:
             cap.release()
+
+    def _check_complete(self, n_read: int) -> None:
+        """A warning (once per reader) when decoding stopped well before the frame count the file
+        announces: a damaged or cut-short file otherwise ends the take there without a word."""
+        from ..validate import FRAME_COUNT_SLACK
+
+        if n_read < self.frame_count * (1 - FRAME_COUNT_SLACK) - 2 and not self._warned_short:
+            self._warned_short = True
+            warnings.warn(FacecapWarning(
+                f"{self.path}: decoding stopped after {n_read} of the {self.frame_count} frames the file "
+                f"announces (damaged or cut short); only frames 0–{n_read - 1} are used — repair or "
+                "re-export the video (e.g. 'ffmpeg -i in.mp4 -c:v libx264 out.mp4') for the rest"))
 
     def __len__(self) -> int:
         return self.frame_count

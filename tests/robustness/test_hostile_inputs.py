@@ -470,3 +470,27 @@ def test_a_take_slower_than_half_a_frame_per_second_resamples(case, capsys):
                           + ["--format", "llf", "--neutral-calibration", "off"])
     assert code == 0, err
     assert len(read_livelink_csv(case / "w.csv").times) == 9000     # 150 s at 60 rows/s
+
+
+def test_a_video_damaged_midway_warns_that_its_take_ends_early(tmp_path):
+    """A file whose data is zeroed from a third of the way on decoded 13 of its 40 frames and then
+    ended, as if the take were 13 frames long (landmarks, solve: exit 0, no word); now one warning
+    per reader says so. The whole file, and a reader stopped early, warn nothing."""
+    import warnings
+
+    from solver.errors import FacecapWarning
+    from solver.landmarks.video import open_video
+
+    data = bytearray(write_flat_video(tmp_path / "v.mp4", 40).read_bytes())
+    moov = data.find(b"moov")
+    cut = int(moov * 0.3)
+    data[cut:moov - 8] = bytes(moov - 8 - cut)
+    (tmp_path / "cut.mp4").write_bytes(bytes(data))
+    reader = open_video(tmp_path / "cut.mp4")
+    with pytest.warns(FacecapWarning, match=r"decoding stopped after 13 of the 40 frames .* only frames 0–12"):
+        assert len(list(reader)) == 13
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(list(reader)) == 13                       # once per reader
+        assert len(list(open_video(tmp_path / "v.mp4"))) == 40
+        assert len(list(open_video(tmp_path / "cut.mp4").frames(limit=5))) == 5
