@@ -240,6 +240,22 @@ def atomic_save_npz(path, fsync: bool = False, **arrays) -> None:
             raise _cannot_write(Path(path), exc) from None
 
 
+#: What facecap reads from an input folder: an image sequence's frames (``IMAGE_EXTENSIONS`` of
+#: :mod:`solver.landmarks.video`, the checkerboard photos of ``calibrate --images``) and an OBJ
+#: set's meshes (:func:`solver.rig.find_obj_set`: the folder and its ``expressions/``).
+FOLDER_INPUT_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm",
+                         ".obj", ".obj.xz")
+
+
+def _read_from_folder(path: Path, folder) -> bool:
+    """Whether an input folder's reader would read ``path`` (or does: an output there replaces a
+    frame or a mesh, or joins them next time)."""
+    if not (os.path.isdir(folder) and path.name.lower().endswith(FOLDER_INPUT_SUFFIXES)):
+        return False
+    parent, root = os.path.realpath(path.parent), os.path.realpath(folder)
+    return parent in (root, os.path.join(root, "expressions"))
+
+
 def check_output_path(path, inputs: Iterable = (), what: str = "--out",
                       suffixes: Iterable[str] | None = None, probe: bool = True) -> Path:
     """Check an output path before the work starts; returns it as a :class:`~pathlib.Path`.
@@ -247,7 +263,8 @@ def check_output_path(path, inputs: Iterable = (), what: str = "--out",
     Refused, each with a message saying how to fix it: a suffix not in ``suffixes``; an existing
     folder, device or read-only file of that name; the same file as one of ``inputs`` (compared
     with ``os.path.samefile`` where both exist, so links and other spellings are caught, else by
-    resolved path, so two outputs of one command cannot collide either); a
+    resolved path, so two outputs of one command cannot collide either); an image or OBJ where an
+    input folder's frames or meshes are read (:data:`FOLDER_INPUT_SUFFIXES`); a
     folder that cannot be made or does not accept a new file (a probe file is written, flushed to
     disk and removed, so read-only and full file systems are found now, not after the solve;
     ``probe=False`` skips that for a folder already probed).
@@ -275,6 +292,10 @@ def check_output_path(path, inputs: Iterable = (), what: str = "--out",
         if os.path.samefile(path, inp) if both else os.path.realpath(path) == os.path.realpath(inp):
             raise OutputFileError(f"{label}: is also an input or another output ({inp}); outputs never "
                                   "replace inputs, choose another output name")
+        if _read_from_folder(path, inp):
+            raise OutputFileError(f"{label}: is in the input folder {inp} and named like the files read from "
+                                  "it (its images or OBJs), so it would replace one or be read with them; "
+                                  "write it to another folder")
     if path.exists() and not os.access(path, os.W_OK):
         raise OutputFileError(f"{label}: the file is read-only; make it writable or choose another name")
     folder = path.parent

@@ -494,3 +494,27 @@ def test_a_video_damaged_midway_warns_that_its_take_ends_early(tmp_path):
         assert len(list(reader)) == 13                       # once per reader
         assert len(list(open_video(tmp_path / "v.mp4"))) == 40
         assert len(list(open_video(tmp_path / "cut.mp4").frames(limit=5))) == 5
+
+
+def test_an_output_among_an_input_folders_frames_or_meshes_is_refused(case, capsys):
+    """``fit-actor --rig SET --out SET/expressions/`` wrote the actor's neutral.obj among the
+    template's expressions (the input rig then had a shape named 'neutral'); ``calibrate --images
+    DIR --out DIR/b0.png`` replaced a photo with JSON, ``landmarks --video DIR --overlay
+    DIR/f000.png`` a frame with the contact sheet. Each is refused before any work; a camera JSON
+    beside the photos is fine."""
+    from solver.rig import Rig, write_obj_set
+
+    write_obj_set(Rig.load(case / "rig.npz"), case / "set")
+    (case / "frames").mkdir()
+    for k in range(3):
+        cv2.imwrite(str(case / "frames" / f"f{k:03d}.png"), np.full((48, 64, 3), 90, np.uint8))
+    before = snapshot(case)
+    for argv in (["fit-actor", "--rig", case / "set", "--landmark-vertices", case / "lmv.json", "--landmarks",
+                  case / "lm.csv", "--no-prior", "--out", f"{case / 'set' / 'expressions'}/"],
+                 ["calibrate", "--images", case / "frames", "--out", case / "frames" / "f000.png"],
+                 ["landmarks", "--video", case / "frames", "--overlay", case / "frames" / "f000.png",
+                  "--out", case / "l.csv"]):
+        error_of(capsys, argv, "is in the input folder", "write it to another folder")
+    assert_untouched(case, before)
+    code, _out, err = run(capsys, ["calibrate", "--images", case / "frames", "--out", case / "frames" / "cam.json"])
+    assert "is in the input folder" not in err                 # fails later: no checkerboard in them
