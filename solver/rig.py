@@ -223,10 +223,15 @@ def check_rig_arrays(rig: "Rig", source) -> None:
     if rig.n_shapes == 0:
         raise InputFileError(f"{source}: the rig has no shapes (blendshapes); a rig needs a neutral and "
                              "at least one expression")
-    dup = sorted({n for n in rig.names if rig.names.count(n) > 1})
+    if any(not str(n).strip() for n in rig.names):
+        raise InputFileError(f"{source}: shape {[str(n).strip() for n in rig.names].index('') + 1} has an empty "
+                             "name; every shape needs a name (its column in the weights CSV)")
+    # compared as the weights CSV's readers compare its columns: ignoring case and outer spaces
+    keys = [str(n).strip().lower() for n in rig.names]
+    dup = sorted({n for n, k in zip(rig.names, keys) if keys.count(k) > 1})
     if dup:
         raise InputFileError(f"{source}: several shapes are named {', '.join(dup[:5])}; shape names "
-                             "must be unique")
+                             "must be unique (ignoring case, as the weights CSV's columns are read)")
     fi, fo = np.asarray(rig.face_indices), np.asarray(rig.face_offsets)
     if (fi.ndim != 1 or fo.ndim != 1 or fo.size < 1 or fo[0] != 0 or fo[-1] != fi.size
             or (np.diff(fo) < 0).any() or (fi.size and (fi.min() < 0 or fi.max() >= rig.n_vertices))):

@@ -518,3 +518,19 @@ def test_an_output_among_an_input_folders_frames_or_meshes_is_refused(case, caps
     assert_untouched(case, before)
     code, _out, err = run(capsys, ["calibrate", "--images", case / "frames", "--out", case / "frames" / "cam.json"])
     assert "is in the input folder" not in err                 # fails later: no checkerboard in them
+
+
+@pytest.mark.parametrize("names, message", [
+    (["jawOpen", "jawopen"], "several shapes are named jawOpen, jawopen"),
+    (["jawOpen", " "], "shape 2 has an empty name"),
+])
+def test_shape_names_the_weights_csv_cannot_tell_apart_are_refused(case, capsys, names, message):
+    """A rig with shapes 'jawOpen' and 'jawopen' (or one named '') solved, and wrote a weights CSV
+    that retarget and evaluate then refused ('appears 2 times') or misread (a column without a name)."""
+    from solver.rig import Rig
+
+    rig = Rig.load(case / "rig.npz")
+    Rig(rig.neutral, rig.deltas[:2], names, rig.landmark_vertices).save(case / "names.npz")
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, rig=case / "names.npz"), message)
+    assert_untouched(case, before)
