@@ -93,7 +93,8 @@ def check_camera_for_image(camera, image_size, source="camera"):
 
 def check_rig_for_solving(rig, source="rig") -> None:
     """A rig a solve can use: 68 landmark vertices whose neutral positions span a plane or more
-    (PnP needs them; a degenerate set gives OpenCV errors), finite vertices."""
+    (PnP needs them; a degenerate set gives OpenCV errors) and that some shape moves, finite
+    vertices."""
     if rig.n_shapes == 0:
         raise InputFileError(f"{source}: the rig has no shapes (blendshapes) to solve")
     if rig.landmark_vertices is None:
@@ -106,3 +107,8 @@ def check_rig_for_solving(rig, source="rig") -> None:
     if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
         raise InputFileError(f"{source}: the 68 landmark vertices lie on one point or one line of the "
                              "rig; check the landmark-vertex indices (iBUG order on the face)")
+    moves = np.abs(rig.deltas[:, rig.landmark_vertices]).max()
+    if not moves > 1e-6 * np.ptp(P, axis=0).max():   # every weight would come out 0 (or the prior's)
+        raise InputFileError(f"{source}: none of the rig's {rig.n_shapes} shapes moves any of its 68 landmark "
+                             "vertices, so no expression can be seen; check that the expressions differ "
+                             "from the neutral and the landmark-vertex indices (iBUG order on the face)")

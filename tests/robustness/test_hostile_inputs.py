@@ -534,3 +534,17 @@ def test_shape_names_the_weights_csv_cannot_tell_apart_are_refused(case, capsys,
     before = snapshot(case)
     error_of(capsys, solve_argv(case, rig=case / "names.npz"), message)
     assert_untouched(case, before)
+
+
+def test_a_rig_whose_shapes_move_no_landmark_is_refused(case, capsys):
+    """Every expression equal to the neutral (or shapes that move only vertices off the 68
+    landmarks) solved with exit 0, every weight 0 on every frame."""
+    from solver.rig import Rig
+
+    rig = Rig.load(case / "rig.npz")
+    deltas = rig.deltas.copy()
+    deltas[:, rig.landmark_vertices] = 0.0
+    Rig(rig.neutral, deltas, rig.names, rig.landmark_vertices).save(case / "still.npz")
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, rig=case / "still.npz"), "none of the rig's 6 shapes moves any of its 68")
+    assert_untouched(case, before)
