@@ -235,6 +235,13 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation.evaluate import default_regions
     from ..rig import load_rig
 
+    mesh_only = [flag for flag, value in (("--correspondences", args.correspondences),
+                                          ("--gt-landmarks", args.gt_landmarks), ("--gt-frame", args.gt_frame))
+                 if value is not None]
+    if args.gt_weights and mesh_only:   # they would be ignored, a missing file and all
+        raise FacecapError(f"{', '.join(mesh_only)} {'is' if len(mesh_only) == 1 else 'are'} only for --gt-meshes "
+                           "(aligning ground-truth meshes); with --gt-weights leave "
+                           f"{'it' if len(mesh_only) == 1 else 'them'} out")
     plan, report, heatmap = plan_outputs(args)
     rig = load_rig(args.rig, args.landmark_vertices)
     regions = default_regions(rig, _vertex_indices(args))

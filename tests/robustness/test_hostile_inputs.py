@@ -548,3 +548,12 @@ def test_a_rig_whose_shapes_move_no_landmark_is_refused(case, capsys):
     before = snapshot(case)
     error_of(capsys, solve_argv(case, rig=case / "still.npz"), "none of the rig's 6 shapes moves any of its 68")
     assert_untouched(case, before)
+
+
+def test_evaluate_mesh_flags_with_weights_ground_truth_are_refused(case, capsys):
+    """``--gt-landmarks``/``--correspondences``/``--gt-frame`` align ground-truth meshes; with
+    ``--gt-weights`` they were ignored without a word, even naming a file that does not exist."""
+    argv = ["evaluate", "--rig", case / "rig.npz", "--weights", case / "train.csv", "--gt-weights", case / "train.csv"]
+    error_of(capsys, argv + ["--gt-landmarks", case / "missing.json"], "--gt-landmarks is only for --gt-meshes")
+    error_of(capsys, argv + ["--correspondences", case / "c.json", "--gt-frame", "3"],
+             "--correspondences, --gt-frame are only for --gt-meshes")
