@@ -59,7 +59,7 @@ def test_a_range_between_the_takes_frames_is_one_clear_error():
     rng = np.random.default_rng(0)
     from solver.rig import Rig
 
-    rig = Rig(rng.normal(0, 5, (80, 3)), np.zeros((1, 80, 3)), ["jawOpen"], landmark_vertices=np.arange(68))
+    rig = Rig(rng.normal(0, 5, (80, 3)), rng.normal(0, 0.5, (1, 80, 3)), ["jawOpen"], landmark_vertices=np.arange(68))
     take = TakeSource.from_arrays(np.full((10, 68, 2), np.nan), frames / 30, frames)
     session = CaptureSession(rig, Camera.guess(640, 480), None, CaptureSettings(frame_start=10, frame_end=15))
     with pytest.raises(FacecapError, match="no frame of the take is in the frame range 10–15"):
