@@ -67,7 +67,8 @@ class CaptureSession:
     Examples
     --------
     >>> from solver.rig import Rig
-    >>> rig = Rig(np.random.default_rng(0).normal(0, 5, (80, 3)), np.zeros((1, 80, 3)), ["jawOpen"],
+    >>> rng = np.random.default_rng(0)
+    >>> rig = Rig(rng.normal(0, 5, (80, 3)), rng.normal(0, 0.5, (1, 80, 3)), ["jawOpen"],
     ...           landmark_vertices=np.arange(68))
     >>> take = TakeSource.from_arrays(np.full((3, 68, 2), np.nan), np.arange(3) / 30)
     >>> result = CaptureSession(rig, Camera.guess(640, 480)).run(take)
