@@ -447,3 +447,113 @@ def test_signal_leaves_no_temporary_file_and_the_old_output(tmp_path, sig, code)
     assert ("terminated" if sig == signal.SIGTERM else "interrupted") in stderr and "Traceback" not in stderr
     assert out.read_text() == "old\n"
     assert not list(tmp_path.glob(".L.csv.*")) and not list(tmp_path.glob(".facecap-stage.*"))
+
+
+# ----------------------------------------------------------------------------- a hostile-input sweep (fuzz)
+@pytest.mark.parametrize("step, rate", [(1e6, "1e-06"), (1e-5, "1e+05")])
+def test_times_at_an_absurd_rate_are_one_line(case, capsys, step, rate):
+    """Times 10⁶ s apart ended ``--format llf`` in a ZeroDivisionError (and a manifest's take in
+    'internal error'); 10⁻⁵ s apart were taken for a 100,000 fps take (10⁻⁹ s apart wrote a Live
+    Link file whose every timecode was 00:00:00:00.000)."""
+    write_track(case / "bad.csv", case_points(case), times=np.arange(T) * step)
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, landmarks=case / "bad.csv") + ["--format", "llf"],
+             f"{rate} frames per second", "must be seconds")
+    assert_untouched(case, before)
+
+
+def test_a_take_slower_than_half_a_frame_per_second_resamples(case, capsys):
+    """A take at 0.02 frames/s (an image folder at ``--fps 0.02``) is legal; its Live Link rows
+    were a ZeroDivisionError (its rate was rounded to 0)."""
+    write_track(case / "slow.csv", case_points(case)[:3], times=np.arange(3) * 50.0)
+    code, _out, err = run(capsys, solve_argv(case, landmarks=case / "slow.csv", out="w.csv")
+                          + ["--format", "llf", "--neutral-calibration", "off"])
+    assert code == 0, err
+    assert len(read_livelink_csv(case / "w.csv").times) == 9000     # 150 s at 60 rows/s
+
+
+def test_a_video_damaged_midway_warns_that_its_take_ends_early(tmp_path):
+    """A file whose data is zeroed from a third of the way on decoded 13 of its 40 frames and then
+    ended, as if the take were 13 frames long (landmarks, solve: exit 0, no word); now one warning
+    per reader says so. The whole file, and a reader stopped early, warn nothing."""
+    import warnings
+
+    from solver.errors import FacecapWarning
+    from solver.landmarks.video import open_video
+
+    data = bytearray(write_flat_video(tmp_path / "v.mp4", 40).read_bytes())
+    moov = data.find(b"moov")
+    cut = int(moov * 0.3)
+    data[cut:moov - 8] = bytes(moov - 8 - cut)
+    (tmp_path / "cut.mp4").write_bytes(bytes(data))
+    reader = open_video(tmp_path / "cut.mp4")
+    with pytest.warns(FacecapWarning, match=r"decoding stopped after 13 of the 40 frames .* only frames 0–12"):
+        assert len(list(reader)) == 13
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(list(reader)) == 13                       # once per reader
+        assert len(list(open_video(tmp_path / "v.mp4"))) == 40
+        assert len(list(open_video(tmp_path / "cut.mp4").frames(limit=5))) == 5
+
+
+def test_an_output_among_an_input_folders_frames_or_meshes_is_refused(case, capsys):
+    """``fit-actor --rig SET --out SET/expressions/`` wrote the actor's neutral.obj among the
+    template's expressions (the input rig then had a shape named 'neutral'); ``calibrate --images
+    DIR --out DIR/b0.png`` replaced a photo with JSON, ``landmarks --video DIR --overlay
+    DIR/f000.png`` a frame with the contact sheet. Each is refused before any work; a camera JSON
+    beside the photos is fine."""
+    from solver.rig import Rig, write_obj_set
+
+    write_obj_set(Rig.load(case / "rig.npz"), case / "set")
+    (case / "frames").mkdir()
+    for k in range(3):
+        cv2.imwrite(str(case / "frames" / f"f{k:03d}.png"), np.full((48, 64, 3), 90, np.uint8))
+    before = snapshot(case)
+    for argv in (["fit-actor", "--rig", case / "set", "--landmark-vertices", case / "lmv.json", "--landmarks",
+                  case / "lm.csv", "--no-prior", "--out", f"{case / 'set' / 'expressions'}/"],
+                 ["calibrate", "--images", case / "frames", "--out", case / "frames" / "f000.png"],
+                 ["landmarks", "--video", case / "frames", "--overlay", case / "frames" / "f000.png",
+                  "--out", case / "l.csv"]):
+        error_of(capsys, argv, "is in the input folder", "write it to another folder")
+    assert_untouched(case, before)
+    code, _out, err = run(capsys, ["calibrate", "--images", case / "frames", "--out", case / "frames" / "cam.json"])
+    assert "is in the input folder" not in err                 # fails later: no checkerboard in them
+
+
+@pytest.mark.parametrize("names, message", [
+    (["jawOpen", "jawopen"], "several shapes are named jawOpen, jawopen"),
+    (["jawOpen", " "], "shape 2 has an empty name"),
+])
+def test_shape_names_the_weights_csv_cannot_tell_apart_are_refused(case, capsys, names, message):
+    """A rig with shapes 'jawOpen' and 'jawopen' (or one named '') solved, and wrote a weights CSV
+    that retarget and evaluate then refused ('appears 2 times') or misread (a column without a name)."""
+    from solver.rig import Rig
+
+    rig = Rig.load(case / "rig.npz")
+    Rig(rig.neutral, rig.deltas[:2], names, rig.landmark_vertices).save(case / "names.npz")
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, rig=case / "names.npz"), message)
+    assert_untouched(case, before)
+
+
+def test_a_rig_whose_shapes_move_no_landmark_is_refused(case, capsys):
+    """Every expression equal to the neutral (or shapes that move only vertices off the 68
+    landmarks) solved with exit 0, every weight 0 on every frame."""
+    from solver.rig import Rig
+
+    rig = Rig.load(case / "rig.npz")
+    deltas = rig.deltas.copy()
+    deltas[:, rig.landmark_vertices] = 0.0
+    Rig(rig.neutral, deltas, rig.names, rig.landmark_vertices).save(case / "still.npz")
+    before = snapshot(case)
+    error_of(capsys, solve_argv(case, rig=case / "still.npz"), "none of the rig's 6 shapes moves any of its 68")
+    assert_untouched(case, before)
+
+
+def test_evaluate_mesh_flags_with_weights_ground_truth_are_refused(case, capsys):
+    """``--gt-landmarks``/``--correspondences``/``--gt-frame`` align ground-truth meshes; with
+    ``--gt-weights`` they were ignored without a word, even naming a file that does not exist."""
+    argv = ["evaluate", "--rig", case / "rig.npz", "--weights", case / "train.csv", "--gt-weights", case / "train.csv"]
+    error_of(capsys, argv + ["--gt-landmarks", case / "missing.json"], "--gt-landmarks is only for --gt-meshes")
+    error_of(capsys, argv + ["--correspondences", case / "c.json", "--gt-frame", "3"],
+             "--correspondences, --gt-frame are only for --gt-meshes")
