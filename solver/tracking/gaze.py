@@ -25,7 +25,8 @@ direction from the centre, rotated into the head's frame, is the gaze.
 **Smoothing and coupling** (:class:`GazeFilter`): the eyes move together, so the filter tracks the
 *conjugate* gaze (mean yaw, shared pitch; vertical vergence is ~0) and the *vergence*
 ``yaw_right − yaw_left`` (clipped to :data:`VERGENCE_LIMITS_DEG`: converging for near targets,
-barely diverging), each with a constant-velocity Kalman filter (:class:`ConstantVelocityKalman`,
+barely diverging; a take's between a far target's and the lens's, :func:`take_vergence_limits`),
+each with a constant-velocity Kalman filter (:class:`ConstantVelocityKalman`,
 the project's :class:`~solver.tracking.kalman.PolyKalman` in plain floats). One
 eye alone updates the conjugate gaze with the last vergence and leaves the vergence alone, so one
 lost or wrong iris cannot make the two eyes fly apart. Each eye counts by its trust — the detector's
@@ -68,6 +69,22 @@ CENTRE_DEPTH = 5.0 / 30.0
 #: Vergence ``yaw_right − yaw_left`` allowed, degrees: up to 15° converging (a target ~12 cm from
 #: the eyes), 3° diverging (the physiological limit is ~2–4°).
 VERGENCE_LIMITS_DEG = (-3.0, 15.0)
+#: A take's vergence lies between a far target's (0) and the lens's, each this much wider (degrees):
+#: a performer in front of a camera looks at the lens or past it, rarely at anything nearer
+#: (:func:`take_vergence_limits`). Why: the detectors' irises move apart and together as the lids
+#: narrow, and the vergence followed them: ``single_face.mp4``'s eyes converged 7–10° more at rest
+#: than in its smile (−3.4° to +12.8° about the take's median; now −1.7° to +5.2°), and
+#: ``benchmarks/bench_real.py``'s james clip crossed its eyes in the smile (eyeLookIn up to
+#: 0.33 and 0.46 on the two eyes). Measured with it and the held vergence of
+#: :meth:`GazeFilter._vergence`: ``bench_online.py``'s gaze scene 2.86° → 2.80° mean error;
+#: ``bench_real.py``'s eyeLook weights (their truth is each face's fixed irises) stray from the
+#: take's median by 0.059 → 0.056 on average with MediaPipe, 0.099 → 0.098 with dlib (a one-off
+#: read of the solves); its table, "all faces": MediaPipe neutral 0.039 → 0.038 and false mean
+#: 0.062 → 0.061, dlib false mean 0.070 → 0.069, the rest while the head turns max 0.76 → 0.84
+#: (mean 0.053 as before), every other score the same. Holding the take's median vergence instead read 2.65° and 0.056 / 0.097,
+#: but a look past the lens (parallel eyes) then kept the lens's convergence, 4° off on each eye in
+#: ``tests/solver/tracking/test_gaze.py``'s drawn take. Margins of 0° and 2° read 2.80–2.81°.
+LENS_VERGENCE_MARGIN_DEG = 1.0
 #: Angles at which an eyeLook weight reaches 1 (horizontal In/Out, vertical Up/Down), degrees.
 EYELOOK_FULL_DEG = (34.4, 31.8)
 #: Two eyes whose angles differ by more than this beyond the vergence limits (degrees, yaw or
@@ -336,8 +353,9 @@ class GazeFilter:
 
         Why held: predicted with its velocity, a vergence that had started to move (a detector's
         iris drifting as the lids narrow in a smile) kept moving while the eyes were unseen:
-        ``benchmarks/bench_real.py``'s MediaPipe james clip went from 15° to 41° over 35 frames of
-        one or no iris, eyeLookIn 0.77 on one eye and 0.47 on the other, eyes crossed."""
+        ``benchmarks/bench_real.py``'s MediaPipe james clip went from 15° to 25° over 35 frames of
+        one or no iris (eyeLookIn 0.26 and 0.47, the eyes crossed), then to 0 when the face's
+        reset came."""
         if not self.verg.initialized:
             return 0.0
         return min(max(self.verg.hold(time)[0], self.limits[0]), self.limits[1])
@@ -394,9 +412,28 @@ class GazeFilter:
         return np.array([[c[0] + 0.5 * v, c[1]], [c[0] - 0.5 * v, c[1]]])
 
 
-def smooth_gaze(angles: np.ndarray, confidence: np.ndarray, times: np.ndarray, fps: float = 30.0) -> np.ndarray:
-    """(T, 2, 2) :class:`GazeFilter` output for (T, 2, 2) yaw/pitch (NaN rows: eye unseen)."""
-    filt = GazeFilter(fps)
+def take_vergence_limits(lens_vergence: float | None) -> tuple[float, float]:
+    """The vergence a take's eyes may have (degrees, ``yaw_right − yaw_left``), from the eyes'
+    vergence on the lens (radians; its median over the take, :func:`apply_gaze`): from parallel
+    (a far target) to the lens, each :data:`LENS_VERGENCE_MARGIN_DEG` wider, within
+    :data:`VERGENCE_LIMITS_DEG`; those limits alone without a lens vergence.
+
+    >>> take_vergence_limits(math.radians(5.0))
+    (-1.0, 6.0)
+    """
+    lo, hi = VERGENCE_LIMITS_DEG
+    if lens_vergence is None or not math.isfinite(lens_vergence):
+        return lo, hi
+    near = min(max(math.degrees(lens_vergence), 0.0) + LENS_VERGENCE_MARGIN_DEG, hi)
+    return max(lo, -LENS_VERGENCE_MARGIN_DEG), near
+
+
+def smooth_gaze(angles: np.ndarray, confidence: np.ndarray, times: np.ndarray, fps: float = 30.0,
+                lens_vergence: float | None = None) -> np.ndarray:
+    """(T, 2, 2) :class:`GazeFilter` output for (T, 2, 2) yaw/pitch (NaN rows: eye unseen), its
+    vergence held between a far target and the lens (:func:`take_vergence_limits`; radians
+    ``lens_vergence``, None: :data:`VERGENCE_LIMITS_DEG`)."""
+    filt = GazeFilter(fps, vergence_limits_deg=take_vergence_limits(lens_vergence))
     conf = np.nan_to_num(confidence, nan=0.0)
     return np.array([filt.step(angles[k], conf[k], float(times[k])) for k in range(len(angles))]
                     ).reshape(-1, 2, 2)
@@ -791,7 +828,9 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     visible = eye_visibility(result.landmarks, result.lost)
     if visible is not None:
         trust = trust * np.where(np.isfinite(visible), visible, 1.0)
-    result.gaze = smooth_gaze(raw[:, :, :2] - offset, trust, result.times, fps)
+    on_lens = raw[:, 0, 2] - raw[:, 1, 2]      # the eyes' vergence on the lens, from the pose alone
+    lens_vergence = float(np.nanmedian(on_lens)) if np.isfinite(on_lens).any() else None
+    result.gaze = smooth_gaze(raw[:, :, :2] - offset, trust, result.times, fps, lens_vergence)
     result.gaze_offset = offset
     columns = eyelook_columns(result.names)
     if columns:

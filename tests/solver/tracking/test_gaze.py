@@ -18,7 +18,7 @@ from solver.settings import CaptureSettings
 from solver.take import TakeSource
 from solver.tracking.gaze import (EYELOOK_SHAPES, ConstantVelocityKalman, EyeModel,
                                   GazeFilter, calibration_offset, eye_visibility, eyelook_columns,
-                                  eyelook_weights, gaze_from_livelink, livelink_eye_ypr, solve_gaze)
+                                  eyelook_weights, gaze_from_livelink, livelink_eye_ypr, smooth_gaze, solve_gaze)
 from tests.solver.synthetic_eyes import K, SIZE, face_landmarks, render
 
 GRID = [(0, 0), (15, 0), (-15, 0), (0, 10), (0, -10), (20, 12), (-25, -8), (10, -15), (30, 0), (0, 20), (0, -20)]
@@ -99,7 +99,7 @@ def test_filter_couples_the_eyes_so_a_lost_iris_does_not_flip():
 
 def test_the_vergence_holds_still_through_frames_without_both_eyes():
     """A detector's iris drifting as the lids narrow starts the vergence moving; then one iris, then
-    both, go unseen. The vergence is held where it was (it used to keep its velocity: 15° → 41°
+    both, go unseen. The vergence is held where it was (it used to keep its velocity: 15° → 25°
     on ``bench_real.py``'s james clip, the eyes crossed), stays within the limits, and survives a
     reset after the face is lost (it had restarted at 0, giving one eye's look to both)."""
     f = GazeFilter(30.0)
@@ -122,6 +122,26 @@ def test_the_vergence_holds_still_through_frames_without_both_eyes():
     out = f.step(np.array([[np.nan, np.nan], [0.1, 0.0]]), np.array([0.0, 1.0]), 3.0)
     assert out[1, 0] == pytest.approx(0.1) and out[0, 0] - out[1, 0] == pytest.approx(last, abs=1e-6)
     assert math.radians(-3.0) <= last <= math.radians(15.0)
+
+
+def test_a_takes_vergence_stays_between_a_far_target_and_the_lens():
+    """Irises that drift together as the lids narrow (a smile) would cross the eyes: the take's
+    vergence is held between parallel eyes (a far target) and the lens's vergence, each 1° wider,
+    while a look past the lens (parallel eyes) is still read."""
+    lens = math.radians(5.0)
+    T = 60
+    angles = np.zeros((T, 2, 2))
+    angles[:, 0, 0], angles[:, 1, 0] = lens / 2, -lens / 2           # at the lens
+    angles[20:40, 0, 0] += math.radians(6.0)                          # both irises drift inward
+    angles[20:40, 1, 0] -= math.radians(6.0)
+    angles[45:, :, 0] = math.radians(15.0)                            # a look aside, past the lens
+    times = np.arange(T) / 30.0
+    out = np.degrees(smooth_gaze(angles, np.ones((T, 2)), times, 30.0, lens))
+    verg = out[:, 0, 0] - out[:, 1, 0]
+    assert verg.max() <= 6.0 + 1e-9 and verg[25:40].min() > 5.5      # held at the lens + 1°
+    assert abs(verg[55:]).max() < 1.0 and abs(out[55:, :, 0] - 15.0).max() < 1.5
+    free = np.degrees(smooth_gaze(angles, np.ones((T, 2)), times, 30.0))   # no lens: up to 15°
+    assert (free[:, 0, 0] - free[:, 1, 0]).max() > 12.0
 
 
 def test_a_wrong_iris_against_a_steady_one_is_not_averaged_in():
