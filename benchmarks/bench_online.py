@@ -100,7 +100,8 @@ def time_gaze(rig, cam, pts, times, prior, eyes, truth, repeat: int) -> tuple[fl
     """Best-of-``repeat`` CPU seconds per frame of the gaze step on the tracker's poses, and the
     mean |error| (degrees) of the calibrated, smoothed gaze against the truth (after removing the
     truth's own median, since calibration sets each performer's zero)."""
-    from solver.tracking.gaze import EyeModel, calibrate_model, calibration_offset, raw_gaze, smooth_gaze
+    from solver.tracking.gaze import (EyeModel, calibrate_model, calibration_offset, raw_gaze, smooth_gaze,
+                                      vergence_on_lens)
 
     tracker = FaceTracker(rig, cam, prior, TrackerSettings())
     res = [tracker.step(p, t) for p, t in zip(pts, times)]
@@ -111,8 +112,8 @@ def time_gaze(rig, cam, pts, times, prior, eyes, truth, repeat: int) -> tuple[fl
         c0 = time.process_time()
         solve = lambda m: raw_gaze(m, eyes, None, rvecs, tvecs, cam.K)   # noqa: E731  (as the session)
         model, raw = calibrate_model(EyeModel.from_rig(rig), solve(EyeModel.from_rig(rig)), None, solve)
-        lens_vergence = float(np.nanmedian(raw[:, 0, 2] - raw[:, 1, 2]))   # as apply_gaze passes it
-        gaze = smooth_gaze(raw[:, :, :2] - calibration_offset(raw), eyes[:, :, 2], times, 30.0, lens_vergence)
+        gaze = smooth_gaze(raw[:, :, :2] - calibration_offset(raw), eyes[:, :, 2], times, 30.0,
+                           vergence_on_lens(raw))   # as apply_gaze passes it
         best = min(best, (time.process_time() - c0) / len(pts))
     lens = np.nanmedian(raw[:, :, 2:], axis=0)   # where the lens is, on average, from each eye
     err = np.degrees(np.abs((gaze - lens) - (truth - np.median(truth, axis=0))))

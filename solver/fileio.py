@@ -240,11 +240,12 @@ def atomic_save_npz(path, fsync: bool = False, **arrays) -> None:
             raise _cannot_write(Path(path), exc) from None
 
 
-#: What facecap reads from an input folder: an image sequence's frames (``IMAGE_EXTENSIONS`` of
-#: :mod:`solver.landmarks.video`, the checkerboard photos of ``calibrate --images``) and an OBJ
-#: set's meshes (:func:`solver.rig.find_obj_set`: the folder and its ``expressions/``).
-FOLDER_INPUT_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm",
-                         ".obj", ".obj.xz")
+#: Image files an image-sequence folder is read from (:class:`solver.landmarks.video.VideoReader`,
+#: the checkerboard photos of ``calibrate --images``).
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+#: What facecap reads from an input folder: an image sequence's frames and an OBJ set's meshes
+#: (:func:`solver.rig.find_obj_set`: the folder and its ``expressions/``).
+FOLDER_INPUT_SUFFIXES = IMAGE_EXTENSIONS + (".obj", ".obj.xz")
 
 
 def _read_from_folder(path: Path, folder) -> bool:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import lzma
 import os
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -223,12 +224,13 @@ def check_rig_arrays(rig: "Rig", source) -> None:
     if rig.n_shapes == 0:
         raise InputFileError(f"{source}: the rig has no shapes (blendshapes); a rig needs a neutral and "
                              "at least one expression")
-    if any(not str(n).strip() for n in rig.names):
-        raise InputFileError(f"{source}: shape {[str(n).strip() for n in rig.names].index('') + 1} has an empty "
-                             "name; every shape needs a name (its column in the weights CSV)")
     # compared as the weights CSV's readers compare its columns: ignoring case and outer spaces
     keys = [str(n).strip().lower() for n in rig.names]
-    dup = sorted({n for n, k in zip(rig.names, keys) if keys.count(k) > 1})
+    if "" in keys:
+        raise InputFileError(f"{source}: shape {keys.index('') + 1} has an empty "
+                             "name; every shape needs a name (its column in the weights CSV)")
+    counts = Counter(keys)
+    dup = sorted({n for n, k in zip(rig.names, keys) if counts[k] > 1})
     if dup:
         raise InputFileError(f"{source}: several shapes are named {', '.join(dup[:5])}; shape names "
                              "must be unique (ignoring case, as the weights CSV's columns are read)")

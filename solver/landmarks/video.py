@@ -29,8 +29,7 @@ import cv2
 import numpy as np
 
 from ..errors import FacecapWarning, InputFileError
-
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+from ..fileio import IMAGE_EXTENSIONS  # noqa: F401  (also read from here)
 DEFAULT_FPS = 30.0
 
 

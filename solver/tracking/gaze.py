@@ -81,9 +81,10 @@ VERGENCE_LIMITS_DEG = (-3.0, 15.0)
 #: take's median by 0.059 → 0.056 on average with MediaPipe, 0.099 → 0.098 with dlib (a one-off
 #: read of the solves); its table, "all faces": MediaPipe neutral 0.039 → 0.038 and false mean
 #: 0.062 → 0.061, dlib false mean 0.070 → 0.069, the rest while the head turns max 0.76 → 0.84
-#: (mean 0.053 as before), every other score the same. Holding the take's median vergence instead read 2.65° and 0.056 / 0.097,
-#: but a look past the lens (parallel eyes) then kept the lens's convergence, 4° off on each eye in
-#: ``tests/solver/tracking/test_gaze.py``'s drawn take. Margins of 0° and 2° read 2.80–2.81°.
+#: (mean 0.053 as before), every other score the same. Holding the take's median vergence instead
+#: read 2.65° and 0.056 / 0.097, but a look past the lens (parallel eyes) then kept the lens's
+#: convergence, 4° off on each eye in ``tests/solver/tracking/test_gaze.py``'s drawn take.
+#: Margins of 0° and 2° read 2.80–2.81°.
 LENS_VERGENCE_MARGIN_DEG = 1.0
 #: Angles at which an eyeLook weight reaches 1 (horizontal In/Out, vertical Up/Down), degrees.
 EYELOOK_FULL_DEG = (34.4, 31.8)
@@ -412,9 +413,17 @@ class GazeFilter:
         return np.array([[c[0] + 0.5 * v, c[1]], [c[0] - 0.5 * v, c[1]]])
 
 
+def vergence_on_lens(raw: np.ndarray) -> float | None:
+    """The eyes' vergence on the lens over a take (radians, ``yaw_right − yaw_left``): the median
+    of :func:`raw_gaze`'s (T, 2, 4) lens directions, which the head pose alone sets; None when no
+    frame has them."""
+    on_lens = np.asarray(raw, np.float64)[:, 0, 2] - np.asarray(raw, np.float64)[:, 1, 2]
+    return float(np.nanmedian(on_lens)) if np.isfinite(on_lens).any() else None
+
+
 def take_vergence_limits(lens_vergence: float | None) -> tuple[float, float]:
     """The vergence a take's eyes may have (degrees, ``yaw_right − yaw_left``), from the eyes'
-    vergence on the lens (radians; its median over the take, :func:`apply_gaze`): from parallel
+    vergence on the lens (radians, :func:`vergence_on_lens`): from parallel
     (a far target) to the lens, each :data:`LENS_VERGENCE_MARGIN_DEG` wider, within
     :data:`VERGENCE_LIMITS_DEG`; those limits alone without a lens vergence.
 
@@ -828,9 +837,7 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     visible = eye_visibility(result.landmarks, result.lost)
     if visible is not None:
         trust = trust * np.where(np.isfinite(visible), visible, 1.0)
-    on_lens = raw[:, 0, 2] - raw[:, 1, 2]      # the eyes' vergence on the lens, from the pose alone
-    lens_vergence = float(np.nanmedian(on_lens)) if np.isfinite(on_lens).any() else None
-    result.gaze = smooth_gaze(raw[:, :, :2] - offset, trust, result.times, fps, lens_vergence)
+    result.gaze = smooth_gaze(raw[:, :, :2] - offset, trust, result.times, fps, vergence_on_lens(raw))
     result.gaze_offset = offset
     columns = eyelook_columns(result.names)
     if columns:
