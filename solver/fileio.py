@@ -243,9 +243,11 @@ def atomic_save_npz(path, fsync: bool = False, **arrays) -> None:
 #: Image files an image-sequence folder is read from (:class:`solver.landmarks.video.VideoReader`,
 #: the checkerboard photos of ``calibrate --images``).
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+#: Mesh files an OBJ-set folder is read from (:func:`solver.rig.find_obj_set`).
+OBJ_SUFFIXES = (".obj", ".obj.xz")
 #: What facecap reads from an input folder: an image sequence's frames and an OBJ set's meshes
-#: (:func:`solver.rig.find_obj_set`: the folder and its ``expressions/``).
-FOLDER_INPUT_SUFFIXES = IMAGE_EXTENSIONS + (".obj", ".obj.xz")
+#: (the folder and its ``expressions/``).
+FOLDER_INPUT_SUFFIXES = IMAGE_EXTENSIONS + OBJ_SUFFIXES
 
 
 def _read_from_folder(path: Path, folder) -> bool:

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import InputFileError, OutputFileError
 from .fileio import read_input_json
-from .fileio import atomic_write_text, atomic_save_npz, read_npz
+from .fileio import OBJ_SUFFIXES, atomic_write_text, atomic_save_npz, read_npz
 from .names import default_region
 
 N_LANDMARKS = 68
@@ -441,7 +441,7 @@ def _strip_obj_suffix(name: str) -> str:
 
 def _obj_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir()
-                  if p.is_file() and p.name.lower().endswith((".obj", ".obj.xz")))
+                  if p.is_file() and p.name.lower().endswith(OBJ_SUFFIXES))
 
 
 def find_obj_set(folder: str | os.PathLike) -> tuple[Path, list[Path]]:
