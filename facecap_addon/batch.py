@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="each video's frames (0-based, e.g. '0-15, 240') where the performer's face is at "
                          "rest: one list per video, or one for all; neutral calibration takes them as the "
                          "rig's neutral (default: the rest is found)")
+    ap.add_argument("--rest-take", metavar="FILE",
+                    help="another take of the same performer, with the same detector and camera (a landmark "
+                         "file, or a video to detect): its resting face is every video's rest, for takes "
+                         "that never rest (default: each take's rest is found in the take)")
+    ap.add_argument("--rest-frames", metavar="FRAMES",
+                    help="with --rest-take: its frames (0-based) where the face is at rest (default: found)")
     ap.add_argument("--replace", action="store_true",
                     help="overwrite existing Actions of the same name (default: keep them)")
     ap.add_argument("--head-pose", choices=["none", "object", "camera"], default="none",
@@ -199,6 +205,15 @@ def _check_args(args) -> None:
                          f"all, got {len(args.neutral_frames)}")
     for text in args.neutral_frames:
         parse_frame_list(text, "--neutral-frames")
+    if args.rest_take and args.neutral_frames:
+        raise BatchError("--neutral-frames marks each take's own rest and --rest-take takes it from another "
+                         "take; give one of them")
+    if args.rest_frames and not args.rest_take:
+        raise BatchError("--rest-frames marks the rest take's frames at rest; give the take with --rest-take")
+    if args.rest_frames:
+        parse_frame_list(args.rest_frames, "--rest-frames")
+    if args.rest_take and not os.path.exists(args.rest_take):
+        raise BatchError(f"{args.rest_take}: rest take not found")
     names = _take_names(args)
     if any(not n.strip() for n in names):
         raise BatchError("--take-name: a take name is empty; give every take a name")
@@ -245,6 +260,19 @@ def _neutral_frames(args, i: int) -> list[int] | None:
     return parse_frame_list(text, "--neutral-frames")
 
 
+def _rest_take(args, settings):
+    """The ``--rest-take`` of every video (its landmarks read or detected once), or None."""
+    from solver.take import rest_take_from_path
+
+    if not args.rest_take:
+        return None
+    rest = rest_take_from_path(args.rest_take, settings.detector, args.aam, args.rest_frames, "--rest-frames")
+    rest.frames = list(rest.frames)     # detected once, solved with every take and rig
+    found = sum(pts is not None for _, _, pts in rest.frames)
+    log(f"rest take {args.rest_take}: {len(rest.frames)} frames, face found on {found}")
+    return rest
+
+
 def _take_names(args) -> list[str]:
     """Each video's take name: ``--take-name`` or the video file's stem."""
     return list(args.take_name) if args.take_name else [Path(v).stem for v in args.video]
@@ -253,7 +281,7 @@ def _take_names(args) -> list[str]:
 def _inputs(args) -> list:
     """Every file the run reads (no output may be one of them, by any spelling or link)."""
     return [args.blend, bpy.data.filepath, *args.video, *args.landmarks, *args.prior, args.camera, args.aam,
-            args.import_rig, args.landmark_vertices, *args.apply_mapping]
+            args.import_rig, args.landmark_vertices, *args.apply_mapping, args.rest_take]
 
 
 def plan_outputs(args, rig_names: list[str]) -> tuple:
@@ -457,6 +485,7 @@ def run(args) -> int:
 
 def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene, plan, paths) -> None:
     """Solve every take on every rig, bake it, stage its report and exports in ``plan``."""
+    rest_take = _rest_take(args, settings)
     for i, video in enumerate(args.video):
         reader = open_video_checked(video)
         take_name = _take_names(args)[i]
@@ -486,6 +515,7 @@ def _solve_takes(args, scene, settings, rigs, priors, targets, tracks, new_scene
             take.eyes = track.eyes_by_frame()      # iris centres (detected, or the file's columns)
             take.scores = track.scores             # the detector's blendshape scores (likewise)
             take.neutral_frames = _neutral_frames(args, i)
+            take.rest_take = rest_take
             t0 = time.perf_counter()
             take_settings = settings
             if getattr(track, "smoothed", None) and settings.smooth_landmarks:  # no double smoothing

@@ -59,6 +59,8 @@ def batch_argv(job, stage: Path) -> list[str]:
     if job.actor == "take":
         argv.append("--fit-actor")
     argv += ["--neutral-frames", job.neutral_frames] if job.neutral_frames else []
+    argv += ["--rest-take", str(job.rest_take)] if job.rest_take else []
+    argv += ["--rest-frames", job.rest_frames] if job.rest_frames else []
     skip = ("prior_method",) if priors[0] == "ridge" else ()
     skip += ("actor_calibration",) if job.actor == "take" else ()
     return argv + option_flags(job.options, skip)

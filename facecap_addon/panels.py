@@ -233,6 +233,7 @@ def draw_solve(layout, context):
     row = layout.row(align=True)
     row.prop(s, "neutral_frames")
     row.operator("facecap.mark_neutral", text="", icon="ADD")
+    layout.prop(s, "rest_clip")
     layout.prop(s, "interpolation")
     layout.prop(s, "key_timing")
     layout.prop(s, "key_tolerance")

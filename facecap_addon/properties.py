@@ -180,6 +180,11 @@ class FACECAP_PG_scene(bpy.types.PropertyGroup):
         description="Clip frames where the performer's face is at rest, e.g. '1-16, 240': Neutral "
                     "Calibration takes them as the rig's neutral and actor calibration holds them at "
                     "weight 0 (empty: the rest is found automatically)")
+    rest_clip: PointerProperty(
+        type=bpy.types.MovieClip, name="Rest Clip",
+        description="Another clip of the same performer, with the same camera, whose resting face is "
+                    "this take's rest: for a take that never rests (it opens sad, the performer scowls "
+                    "throughout). Its rest is found in it (empty: found in the take itself)")
     # --- rig
     rig_object: PointerProperty(type=bpy.types.Object, name="Face Rig", poll=_is_rig,
                                 description="Mesh with the expression shape keys to animate (empty: "

@@ -58,9 +58,12 @@ class TakeResult:
     neutral calibration solved with and ``neutral_source`` where its rest came from ("marked
     frames", "every frame", "first second", a cluster; :mod:`solver.fitting.neutral`; None when it
     did not run), ``rest_frames`` the take's frame numbers it took as at rest (the marked ones, or
-    those nearest the rest it found; empty for the rig's own neutral); ``head_rotation`` (3, 3) the rotation from the calibrated model's frame into the
+    those nearest the rest it found; empty for the rig's own neutral and for a rest taken from
+    another take); ``head_rotation`` (3, 3) the rotation from the calibrated model's frame into the
     performer's head frame (:func:`~solver.fitting.neutral.rest_head_rotation`; None without
-    calibration), which the gaze measures against.
+    calibration), which the gaze measures against; ``rest_open_level`` (2,) each eye's open aspect
+    ratio at a rest taken from another take (``TakeSource.rest_take``; None: this take's own) and
+    ``rest_take_frames`` that take's frame numbers at rest.
     """
 
     names: list[str]
@@ -94,6 +97,8 @@ class TakeResult:
     neutral_source: str | None = None
     rest_frames: np.ndarray | None = None
     head_rotation: np.ndarray | None = field(default=None, repr=False)
+    rest_open_level: np.ndarray | None = field(default=None, repr=False)
+    rest_take_frames: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -108,6 +113,10 @@ class TakeResult:
 
         if self.neutral_source is None:
             return None
+        if self.rest_take_frames is not None:
+            if not len(self.rest_take_frames) or self.neutral_source.endswith("(marked frames)"):
+                return self.neutral_source
+            return f"{self.neutral_source}, at rest in its {frames} {format_frame_list(self.rest_take_frames + first_frame)}"
         if self.rest_frames is None or not len(self.rest_frames) or self.neutral_source == "marked frames":
             return self.neutral_source
         return f"{self.neutral_source}, at rest in {frames} {format_frame_list(self.rest_frames + first_frame)}"

@@ -103,6 +103,7 @@ class CaptureSession:
         their true times), by every entry point alike.
         """
         settings = self.settings_for(take)
+        check_rest_take(take, settings)
         take = take.restricted(settings.frame_start, settings.frame_end)
         screened = self._screened(take)
         if settings.smoothing == "fixed-interval" and (settings.smooth_landmarks or settings.smooth_pose):
@@ -147,47 +148,123 @@ class CaptureSession:
                     neutral: bool) -> Generator[Progress, None, TakeResult]:
         """Solve gathered ``frames`` with ``rig``; with ``neutral``, calibrate to the performer's rest
         first (:mod:`solver.fitting.neutral`): a first solve gives each frame's pose, the rest is
-        the marked neutral frames or the best of :func:`~solver.fitting.neutral.rest_candidates`
-        (:meth:`_choose_rest`), and the take is solved again with the tracker's landmark offsets,
-        the lids' term and the detector's own scores of the shapes 68 points barely see
-        (:mod:`solver.tracking.network`; measured from the take's level, so only here)."""
+        the marked neutral frames, the best of :func:`~solver.fitting.neutral.rest_candidates`
+        (:meth:`_choose_rest`) or the rest of ``take.rest_take`` (:meth:`_rest_from_take`), and the
+        take is solved again with the tracker's landmark offsets, the lids' term and the detector's
+        own scores of the shapes 68 points barely see (:mod:`solver.tracking.network`; measured
+        from the take's level, so only here)."""
         first = yield from self._solve(iter(frames), len(frames), self._tracker(rig, settings), settings,
                                        take.label, chunk, "neutral calibration: frame" if neutral else "frame")
         if not neutral:
             return first
-        from .fitting.neutral import neutral_offsets, rest_head_rotation
         from .prior.terms import prior_at_rest
         from .tracking.lids import closed_levels
         from .tracking.network import network_targets
 
         t0 = _time.perf_counter()
         prior = prior_at_rest(self.prior)    # weights are now measured from the performer's rest
-        closed = closed_levels(first.landmarks, first.lost, first.times)   # how far this detector shuts these eyes
-        tracked = ~first.lost
         measured = network_targets(take.scores, rig.names) if settings.uses_network_scores else None
-        if take.neutral_frames is not None:
-            rest = tracked & np.isin(first.frames, list(take.neutral_frames))
-            if not rest.any():
-                shown = ", ".join(map(str, list(take.neutral_frames)[:5]))
-                raise FacecapError(f"{take.label}: none of the frames marked neutral ({shown}) has a tracked "
-                                   "face; mark frames of the take where the face is found and at rest")
-            offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
-                                              first.tvecs[rest], settings.jaw_mode), "marked frames"
-        elif tracked.sum() >= 3:
-            offsets, chosen, rest = self._choose_rest(frames, rig, settings, first, prior, closed)
+        open_level = rest_take_frames = None
+        if take.rest_take is not None:
+            rest_seconds = _time.perf_counter()
+            offsets, chosen, head, open_level, rest_take_frames = yield from self._rest_from_take(
+                take.rest_take, rig, settings, chunk, prior)
+            t0 += _time.perf_counter() - rest_seconds    # the rest take's solve is not this take's
+            rest = np.zeros(first.n_frames, bool)
+            closed = closed_levels(first.landmarks, first.lost, first.times, open_level=open_level)
         else:
-            return first           # too little tracked to calibrate on
-        head = rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest])
-        if rest.any():   # a blink is a drop from the rest's eyes, not the take's median (eyes shut for most of it)
-            closed = closed_levels(first.landmarks, first.lost, first.times, rest)
+            closed = closed_levels(first.landmarks, first.lost, first.times)   # how far this detector shuts these eyes
+            found = self._rest_in(frames, rig, settings, take.label, take.neutral_frames, first, prior, closed)
+            if found is None:
+                return first           # too little tracked to calibrate on
+            offsets, chosen, rest, head = found
+            if rest.any():   # a blink is a drop from the rest's eyes, not the take's median (eyes shut for most of it)
+                closed = closed_levels(first.landmarks, first.lost, first.times, rest)
         seconds = _time.perf_counter() - t0 + first.solve_seconds
         final = yield from self._solve(iter(frames), len(frames),
                                        self._tracker(rig, settings, offsets, prior, closed),
                                        settings, take.label, chunk, measured=measured)
         final.solve_seconds += seconds
         final.neutral_offsets, final.neutral_source, final.head_rotation = offsets, chosen, head
-        final.rest_frames = first.frames[rest]
+        final.rest_frames, final.rest_open_level = first.frames[rest], open_level
+        final.rest_take_frames = rest_take_frames
         return final
+
+    def _rest_in(self, frames: list, rig: Rig, settings: CaptureSettings, label: str, neutral_frames,
+                 first: TakeResult, prior, closed) -> tuple | None:
+        """The rest of gathered ``frames`` from their ``first`` solve: ``(offsets (68, 3), where it
+        came from, (T,) mask of its frames, head rotation (3, 3))`` from the ``neutral_frames``
+        marked, else found (:meth:`_choose_rest`); None with under three tracked frames."""
+        from .fitting.neutral import neutral_offsets, rest_head_rotation
+
+        tracked = ~first.lost
+        if neutral_frames is not None:
+            rest = tracked & np.isin(first.frames, list(neutral_frames))
+            if not rest.any():
+                shown = ", ".join(map(str, list(neutral_frames)[:5]))
+                raise FacecapError(f"{label}: none of the frames marked neutral ({shown}) has a tracked "
+                                   "face; mark frames of the take where the face is found and at rest")
+            offsets, chosen = neutral_offsets(rig, self.camera, first.landmarks[rest], first.rvecs[rest],
+                                              first.tvecs[rest], settings.jaw_mode), "marked frames"
+        elif tracked.sum() >= 3:
+            offsets, chosen, rest = self._choose_rest(frames, rig, settings, first, prior, closed)
+        else:
+            return None
+        head = rest_head_rotation(rig, self.camera, first.landmarks[rest], first.rvecs[rest], first.tvecs[rest])
+        return offsets, chosen, rest, head
+
+    def _rest_from_take(self, rest_take: TakeSource, rig: Rig, settings: CaptureSettings, chunk: int,
+                        prior) -> Generator[Progress, None, tuple]:
+        """The rest of ``rest_take`` (another take of the performer, :attr:`TakeSource.rest_take`),
+        found as in a take of its own (:meth:`_rest_in`, in its camera and at its frame rate):
+        ``(offsets, where it came from, head rotation, (2,) each eye's open aspect ratio there, its
+        frame numbers at rest)``.
+        The offsets are in the rig's frame and units, so the camera's distance and the head's turn
+        may differ between the takes; the detector and the performer must not."""
+        from .tracking.gaze import eye_openness, open_levels
+        from .tracking.lids import closed_levels
+
+        sub = CaptureSession(rig, self._camera_for(rest_take), self.prior, settings)
+        rest_settings = sub.settings_for(rest_take)
+        frames = yield from sub._gather(rest_take, rest_settings, chunk, "rest take: landmarks")
+        first = yield from sub._solve(iter(frames), len(frames), sub._tracker(rig, rest_settings), rest_settings,
+                                      rest_take.label, chunk, "rest take: frame")
+        closed = closed_levels(first.landmarks, first.lost, first.times)
+        found = sub._rest_in(frames, rig, rest_settings, rest_take.label, rest_take.neutral_frames, first,
+                             prior, closed)
+        if found is None:
+            raise FacecapError(f"{rest_take.label}: the rest take has a face in {int((~first.lost).sum())} of "
+                               f"its {first.n_frames} frames, too few to find a rest in; record a few seconds "
+                               "of the performer's face at rest")
+        offsets, chosen, rest, head = found
+        ear = eye_openness(first.landmarks, first.lost)
+        open_level = None if ear is None else open_levels(ear, rest if rest.any() else None)
+        return offsets, f"the rest take {rest_take.label} ({chosen})", head, open_level, first.frames[rest]
+
+    def _camera_for(self, take: TakeSource) -> Camera:
+        """The session's camera for another take's images (rescaled to their resolution)."""
+        from .validate import check_camera_for_image
+
+        size = take.image_size
+        try:
+            return check_camera_for_image(self.camera, size, "camera")
+        except InputFileError:
+            raise FacecapError(f"{take.label}: its images are {size[0]}x{size[1]}, the take's "
+                               f"{self.camera.width}x{self.camera.height} (another aspect ratio); record the "
+                               "rest take with the take's camera") from None
+
+    def _gather(self, take: TakeSource, settings: CaptureSettings, chunk: int,
+                what: str) -> Generator[Progress, None, list]:
+        """Every screened frame of ``take`` in a list, its landmarks smoothed both ways with
+        fixed-interval smoothing (as :meth:`steps` does for a whole take)."""
+        gathered = []
+        for i, row in enumerate(self._screened(take)):
+            gathered.append(row)
+            if (i + 1) % chunk == 0:
+                yield Progress(i + 1, max(take.total, i + 1), f"{what}: frame {row[0]}")
+        if settings.smoothing == "fixed-interval" and settings.smooth_landmarks:
+            gathered = list(smooth_take_landmarks(gathered, settings))
+        return gathered
 
     def _choose_rest(self, frames: list, rig: Rig, settings: CaptureSettings, first: TakeResult,
                      prior, lid_closed=None) -> tuple[np.ndarray, str, np.ndarray]:
@@ -382,6 +459,21 @@ def _segments(observed: np.ndarray, max_gap: int) -> list[slice]:
     starts = np.r_[idx[0], idx[cuts + 1]]
     ends = np.r_[idx[cuts], idx[-1]] + 1
     return [slice(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def check_rest_take(take: TakeSource, settings: CaptureSettings) -> None:
+    """An error when ``take.rest_take`` cannot be used as asked: neutral calibration is off (or
+    online actor calibration learns the face as it goes), or the take also marks neutral frames."""
+    if take.rest_take is None:
+        return
+    if not settings.calibrates_rest:
+        why = ("online actor calibration learns the face as it goes" if settings.actor_calibration == "online"
+               else "neutral calibration is off")
+        raise FacecapError(f"{take.label}: a rest take sets neutral calibration's rest, but {why}; "
+                           "drop the rest take, or use neutral calibration auto with actor calibration off or take")
+    if take.neutral_frames is not None:
+        raise FacecapError(f"{take.label}: neutral frames mark the take's own rest and a rest take gives "
+                           "another's; use one of them")
 
 
 def smooth_take_landmarks(rows: list, settings: CaptureSettings) -> list:

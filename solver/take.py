@@ -72,6 +72,11 @@ class TakeSource:
     scores : TakeScores, optional
         The detector's own blendshape scores per frame (:mod:`solver.landmarks.scores`), filled
         as ``frames`` is iterated, like ``eyes``; None when the take has none.
+    rest_take : TakeSource, optional
+        Another take of the same performer, with the same detector and camera, whose resting face
+        is this take's rest (neutral calibration; its own ``neutral_frames`` mark that rest, else
+        it is found there). For a take that never rests (it opens sad, a performer who scowls
+        throughout): found in the take itself, such a rest erases the expression it holds.
     """
 
     frames: Iterable[LandmarkFrame]
@@ -86,6 +91,7 @@ class TakeSource:
     lens_frames: list[int] | None = None
     neutral_frames: list[int] | None = None
     scores: "TakeScores | None" = None
+    rest_take: "TakeSource | None" = None
 
     @classmethod
     def from_track(cls, track, label: str | None = None, fps: float | None = None) -> "TakeSource":
@@ -177,7 +183,7 @@ class TakeSource:
         total = (hi - lo + 1) if hi is not None else 0
         return TakeSource(gen(), total, self.image_size, self.fps, self.label,
                           (lo, hi) if hi is not None else None, self.eyes, self.lens_frames,
-                          self.neutral_frames, self.scores)
+                          self.neutral_frames, self.scores, self.rest_take)
 
 
 class _VideoFrames:
@@ -194,6 +200,29 @@ class _VideoFrames:
         limit = None if self.end is None else self.end + 1
         return self._iterate(self.path, detector=self.detector, aam=self.aam, start=self.start, limit=limit,
                              eyes_out=self.eyes_out, scores_out=self.scores_out)
+
+
+#: Rest takes (:func:`rest_take_from_path`) read as landmark files
+#: (:func:`solver.landmarks.io.read_landmarks`); any other path is a video or an image folder.
+LANDMARK_FILE_SUFFIXES = (".csv", ".pts", ".json", ".txt")
+
+
+def rest_take_from_path(path, detector: str = "mediapipe", aam=None, rest_frames: str | None = None,
+                        flag: str = "rest frames") -> TakeSource:
+    """A rest take (:attr:`TakeSource.rest_take`) from a landmark file or a video / image folder
+    (detected with ``detector`` and ``aam`` when iterated); ``rest_frames`` the text of its frames at
+    rest (``"0-30"``; None: found), read under the name ``flag`` in errors."""
+    from .landmarks.io import read_landmarks
+    from .options import parse_frame_list
+
+    path = Path(path)
+    if path.suffix.lower() in LANDMARK_FILE_SUFFIXES and not path.is_dir():
+        rest = TakeSource.from_track(read_landmarks(path), str(path))
+    else:
+        rest = TakeSource.from_video(path, detector=detector, aam=aam, eyes=False, scores=False)
+    if rest_frames:
+        rest.neutral_frames = parse_frame_list(rest_frames, flag)
+    return rest
 
 
 def describe_range(start: int | None, end: int | None) -> str:

@@ -76,6 +76,7 @@ def make_solve_job(context, op=None, movie=None, rig_obj=None, action_name: str 
         op.report({"WARNING"}, warning) if warning else op.report({"INFO"}, prior_line(s, path))
     take = take_for_clip(movie, s, reader, scores=settings.uses_network_scores)
     take.neutral_frames = marked_neutral_frames(s)
+    take.rest_take = rest_take_for(s, movie)
     gen = CaptureSession(rig, camera, prior, settings).steps(take)
     name = action_name or scene_io.take_name(scene, movie)
     replace, interp, head = s.replace_action, s.interpolation, s.head_pose
@@ -116,6 +117,20 @@ def write_quality_beside_blend(result, action_name: str) -> list:
         return []
     folder = Path(bpy.data.filepath).parent
     return result.write_quality(folder / f"{bpy.path.clean_name(action_name)}.csv")
+
+
+def rest_take_for(s, movie) -> TakeSource | None:
+    """The Rest Clip's take (its FaceCap tracks, else detected from its video), or None."""
+    rest = s.rest_clip
+    if rest is None:
+        return None
+    if rest == movie:
+        raise FacecapError(f"Rest Clip '{rest.name}' is the clip being solved; its rest is found in it anyway: "
+                           "clear Rest Clip, or choose another clip of the performer at rest")
+    if s.neutral_frames.strip():
+        raise FacecapError("Neutral Frames mark this clip's own rest and Rest Clip takes it from another clip; "
+                           "clear one of them")
+    return take_for_clip(rest, s, checked_reader(rest), scores=False)
 
 
 def marked_neutral_frames(s) -> list[int] | None:

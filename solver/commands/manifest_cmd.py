@@ -60,6 +60,8 @@ def solve_argv(job, rig, out: Path) -> list[str]:
     argv += ["--aam", str(job.aam)] if job.aam and not job.landmarks else []
     argv += {"none": ["--no-prior"], "ridge": ["--prior-method", "ridge"]}.get(rig.prior, ["--prior", rig.prior])
     argv += ["--neutral-frames", job.neutral_frames] if job.neutral_frames else []
+    argv += ["--rest-take", str(job.rest_take)] if job.rest_take else []
+    argv += ["--rest-frames", job.rest_frames] if job.rest_frames else []
     return argv + option_flags(job.options, ("prior_method",) if rig.prior == "ridge" else ())
 
 

@@ -64,6 +64,13 @@ def register(subparsers) -> None:
                    help="frames (0-based video frame numbers, e.g. '0-15, 240') where the performer's face is "
                         "at rest: neutral calibration takes them as the rig's neutral and actor calibration "
                         "holds them at weight 0 (default: the least expressive frames are found)")
+    p.add_argument("--rest-take", metavar="FILE",
+                   help="another take of the same performer, with the same detector and camera (a landmark "
+                        "file, or a video or image folder to detect): its resting face is this take's rest, "
+                        "for a take that never rests (it opens sad, the performer scowls throughout); "
+                        "default: the rest is found in the take itself")
+    p.add_argument("--rest-frames", metavar="FRAMES",
+                   help="with --rest-take: its frames (0-based) where the face is at rest (default: found)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     add_arguments(p)
     p.set_defaults(func=run)
@@ -119,7 +126,23 @@ def take_from_args(args, settings):
         take.lens_frames = parse_frame_list(args.gaze_lens_frames, "--gaze-lens-frames")
     if args.neutral_frames:
         take.neutral_frames = parse_frame_list(args.neutral_frames, "--neutral-frames")
+    take.rest_take = rest_take_from_args(args, settings)
     return take, settings
+
+
+def rest_take_from_args(args, settings):
+    """The ``--rest-take`` (with its ``--rest-frames``) as a :class:`~solver.take.TakeSource`, or None."""
+    from ..take import rest_take_from_path
+
+    if not args.rest_take:
+        if args.rest_frames:
+            raise FacecapError("--rest-frames marks the rest take's frames at rest; give the take with "
+                               "--rest-take (for this take's own, --neutral-frames)")
+        return None
+    if args.neutral_frames:
+        raise FacecapError("--neutral-frames marks this take's own rest and --rest-take takes it from another "
+                           "take; give one of them")
+    return rest_take_from_path(args.rest_take, settings.detector, args.aam, args.rest_frames, "--rest-frames")
 
 
 def plan_outputs(args, inputs) -> tuple:
@@ -144,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     from ..session import CaptureSession
     from ..take import resolve_camera
 
-    inputs = [args.landmarks, args.video, args.rig, args.landmark_vertices, args.camera, args.prior, args.aam]
+    inputs = [args.landmarks, args.video, args.rig, args.landmark_vertices, args.camera, args.prior, args.aam,
+              args.rest_take]
     settings = settings_from_args(args)
     if args.actor_out and settings.actor_calibration == "off":
         raise FacecapError("--actor-out writes the actor learnt by --actor-calibration online|take; "
@@ -167,8 +191,10 @@ def run(args: argparse.Namespace) -> int:
     if result.actor_report is not None and not args.quiet:
         print(result.actor_report.summary(), file=sys.stdout)
     if result.neutral_source is not None and not args.quiet:
+        how = ("--rest-frames to mark it" if take.rest_take is not None
+               else "--neutral-frames to mark it, --rest-take to take it from another take")
         print(f"neutral calibration: the performer's rest from {result.rest_summary()} "
-              "(--neutral-frames to mark it, --neutral-calibration off for the rig's own neutral)", file=sys.stdout)
+              f"({how}, --neutral-calibration off for the rig's own neutral)", file=sys.stdout)
     for line in result.warnings:
         print(f"warning: {one_line(line)}", file=sys.stderr)
     if not args.quiet:

@@ -55,6 +55,13 @@ JSON::
     This take's folder (default ``<manifest output_dir>/<name>``).
 ``blend``
     The .blend the Blender batch opens first (its rig ``object`` s).
+``neutral_frames``
+    The take's frames where the performer's face is at rest (``[0, 1, 2]`` or ``"0-15, 240"``;
+    ``--neutral-frames``; default: found in the take).
+``rest_take``, ``rest_frames``
+    Another take of the same performer, with the same detector and camera (a landmark file or a
+    video), whose resting face is this take's rest (``--rest-take``): for takes that never rest.
+    ``rest_frames`` marks its frames at rest (default: found). Not with ``neutral_frames``.
 
 CSV: a header row with these column names, one row per take; ``rigs`` (or ``rig``),
 ``landmark_vertices``, ``prior``, ``object`` and ``outputs`` take ``;``-separated lists (one value for
@@ -93,7 +100,8 @@ OUTPUTS = ("weights", "llf", "quality", "actor", "blend")
 DEFAULT_OUTPUTS = ("weights", "quality", "blend")
 PRIOR_WORDS = ("ridge", "none")
 TAKE_FIELDS = ("name", "video", "landmarks", "rigs", "rig", "landmark_vertices", "prior", "object",
-               "camera", "aam", "actor", "options", "outputs", "output_dir", "blend", "neutral_frames")
+               "camera", "aam", "actor", "options", "outputs", "output_dir", "blend", "neutral_frames",
+               "rest_take", "rest_frames")
 RIG_FIELDS = ("name", "rig", "landmark_vertices", "prior", "object")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -128,10 +136,13 @@ class Job:
     outputs: tuple[str, ...] = DEFAULT_OUTPUTS
     #: frames the user marks as the performer's rest, as written (``"0-15, 240"``; checked)
     neutral_frames: str | None = None
+    #: another take whose resting face is this take's rest, and its frames at rest (as written)
+    rest_take: Path | None = None
+    rest_frames: str | None = None
 
     def input_paths(self) -> list[Path]:
         """Every input file or folder whose content decides whether the job's outputs are current."""
-        paths = [self.video, self.landmarks, self.camera, self.aam, self.blend]
+        paths = [self.video, self.landmarks, self.camera, self.aam, self.blend, self.rest_take]
         for r in self.rigs:
             paths += [r.rig, r.landmark_vertices, None if r.prior in PRIOR_WORDS else Path(r.prior)]
         return [p for p in paths if p is not None]
@@ -335,14 +346,21 @@ def _job(e: _Entry, output_dir: Path, kind: str) -> Job:
         raise e.error("output_dir", f"expected a folder path, got {out!r}")
     job = Job(name, e.where, rigs, take_dir, video, landmarks, e.path("camera", d.get("camera")),
               e.path("aam", d.get("aam")), blend, actor, options, tuple(dict.fromkeys(outputs)),
-              _neutral_frames(e, d.get("neutral_frames")))
+              _neutral_frames(e, d.get("neutral_frames")), e.path("rest_take", d.get("rest_take"), "any"),
+              _neutral_frames(e, d.get("rest_frames"), "rest_frames"))
+    if job.rest_take is not None and job.neutral_frames is not None:
+        raise e.error("rest_take", "'neutral_frames' marks the take's own rest and 'rest_take' takes it from "
+                      "another take; give one of them")
+    if job.rest_frames is not None and job.rest_take is None:
+        raise e.error("rest_frames", "marks the rest take's frames at rest; give the take as 'rest_take'")
     if kind == "blender" and job.writes("blender"):
         _check_for_blender(e, job)
     return job
 
 
-def _neutral_frames(e: _Entry, value) -> str | None:
-    """The take's marked neutral frames as flag text (a list of frame numbers or ``"0-15, 240"``)."""
+def _neutral_frames(e: _Entry, value, field_name: str = "neutral_frames") -> str | None:
+    """The take's marked neutral frames (or its rest take's: ``field_name``) as flag text (a list of
+    frame numbers or ``"0-15, 240"``)."""
     from ..options import parse_frame_list
 
     if value is None or value == "":
@@ -350,11 +368,11 @@ def _neutral_frames(e: _Entry, value) -> str | None:
     if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
         value = ",".join(map(str, value))
     if not isinstance(value, (str, int)) or isinstance(value, bool):
-        raise e.error("neutral_frames", f"{value!r}: frame numbers, e.g. [0, 1, 2] or \"0-15, 240\"")
+        raise e.error(field_name, f"{value!r}: frame numbers, e.g. [0, 1, 2] or \"0-15, 240\"")
     try:
-        parse_frame_list(str(value), "neutral_frames")
+        parse_frame_list(str(value), field_name)
     except FacecapError as exc:
-        raise e.error("neutral_frames", str(exc)) from None
+        raise e.error(field_name, str(exc)) from None
     return str(value)
 
 

@@ -736,8 +736,8 @@ def blinks(ear: np.ndarray, times: np.ndarray | None, max_seconds: float = BLINK
 
 
 def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray,
-                 margin_seconds: float = BLINK_MARGIN_SECONDS, rest: np.ndarray | None = None
-                 ) -> np.ndarray | None:
+                 margin_seconds: float = BLINK_MARGIN_SECONDS, rest: np.ndarray | None = None,
+                 open_level: np.ndarray | None = None) -> np.ndarray | None:
     """(T, 2) True where an eye's iris centre must not be read as gaze: the eye is closing, shut or
     reopening. A lid coming down covers the top of the iris, so the detected centre sinks (on
     ``single_face.mp4`` one half-open frame after a blink read as eyeLookDown 0.54 before this
@@ -750,12 +750,14 @@ def blink_frames(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarr
     ``margin_seconds`` of a shut frame, both ways, is held too (the lids take 2–3 frames at 30 fps
     to close and to open). Gaze is solved for whole takes
     (:func:`apply_gaze`), so both sides are known. ``rest``: a (T,) mask of the performer's rest
-    frames, whose eyes are the open level (:func:`open_levels`). None without landmarks.
+    frames, whose eyes are the open level (:func:`open_levels`); ``open_level`` (2,) that level
+    when it was measured on another take (a rest take, :meth:`solver.session.CaptureSession.steps`).
+    None without landmarks.
     """
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = blinks(ear, times, open_level=open_levels(ear, rest))
+    shut = blinks(ear, times, open_level=open_levels(ear, rest) if open_level is None else open_level)
     t = np.asarray(times, np.float64)
     held = shut.copy()
     for e in range(2):
@@ -805,7 +807,8 @@ def apply_gaze(result, eyes: dict[int, np.ndarray] | None, rig, lens_frames=None
     from ..landmarks.io import eyes_rows
 
     E = eyes_rows(result.frames, eyes)
-    held = blink_frames(result.landmarks, result.lost, result.times, rest=result.rest_mask())
+    held = blink_frames(result.landmarks, result.lost, result.times, rest=result.rest_mask(),
+                        open_level=result.rest_open_level)
     if held is not None:
         E[held] = np.nan      # closing, shut or reopening: the filter holds the gaze through it
     # the eyeballs are placed by the solved head pose alone: anchoring them to the two detected

@@ -126,7 +126,7 @@ class MeasuredTerm:
 
 
 def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndarray | None = None,
-                  rest: np.ndarray | None = None) -> np.ndarray | None:
+                  rest: np.ndarray | None = None, open_level: np.ndarray | None = None) -> np.ndarray | None:
     """(2,) each eye's aspect ratio at the take's own fullest blinks: the median over its blinks
     (runs of shut frames, :func:`solver.tracking.gaze.blinks`: with ``times``, only runs short
     enough to be blinks, and eyes held surely shut) of each blink's smallest ratio; NaN for an eye
@@ -141,14 +141,15 @@ def closed_levels(landmarks: np.ndarray | None, lost: np.ndarray, times: np.ndar
     and a held look down (as narrow as a detector's blink) is not taken for one.
 
     ``rest``: a (T,) mask of the performer's rest frames, whose eyes are the open level a blink
-    drops from (:func:`solver.tracking.gaze.open_levels`; None: the take's median).
+    drops from (:func:`solver.tracking.gaze.open_levels`; None: the take's median); ``open_level``
+    (2,) that level measured on another take (a rest take), in place of ``rest``.
     """
     from .gaze import blinks, brief_run, eye_openness, open_levels, runs
 
     ear = eye_openness(landmarks, lost)
     if ear is None:
         return None
-    shut = blinks(ear, times, open_level=open_levels(ear, rest))
+    shut = blinks(ear, times, open_level=open_levels(ear, rest) if open_level is None else open_level)
     brief = brief_run(times) if times is not None else (lambda a, b: True)
     out = np.full(2, np.nan)
     for e in range(2):

@@ -78,6 +78,18 @@ def test_two_takes_two_rigs(case):
     assert len(bpy.data.movieclips) == 2
 
 
+def test_a_rest_take_is_every_takes_rest(case):
+    out = case["tmp"] / "rest.blend"
+    (va, la), (vb, lb) = case["takes"]
+    r = _run("--blend", str(case["blend"]), "--video", str(va), str(vb), "--landmarks", str(la), str(lb),
+             "--rig-object", "FaceA", "--rest-take", str(la), "--rest-frames", "0-3", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("facecap: ")]
+    assert sum(f"rest take {la}: {T} frames" in ln for ln in lines) == 1          # read once
+    assert sum(f"the rest take {la} (marked frames)" in ln for ln in lines) == 2, lines
+    assert out.exists()
+
+
 def _obj_set(tmp_path):
     """The test rig as an OBJ-set folder and its landmark-vertex JSON."""
     rig = make_rig(seed=0)
@@ -159,11 +171,16 @@ def test_new_scene_takes_the_video_rate_and_an_image_folder_is_a_video(case, tmp
     (["--rig-object", "FaceA", "--prior", "/nonexistent/prior.npz"], "prior.npz"),
     (["--rig-object", "FaceA", "--landmarks"], "expected at least one argument"),
     (["--rig-object", "FaceA", "--neutral-frames", "0-x"], "--neutral-frames: '0-x' is not a frame number"),
+    (["--rig-object", "FaceA", "--rest-frames", "0-3"], "--rest-frames marks the rest take's frames"),
+    (["--rig-object", "FaceA", "--rest-take", "/nonexistent/rest.csv"], "rest.csv: rest take not found"),
+    (["--rig-object", "FaceA", "--rest-take", "REST", "--neutral-frames", "0"], "give one of them"),
+    (["--rig-object", "FaceA", "--rest-take", "REST", "--rest-frames", "0-x"], "--rest-frames: '0-x' is not"),
 ])
 def test_bad_input_exits_nonzero_with_one_line(case, args, message):
     out = case["tmp"] / "bad.blend"
     (va, la), _ = case["takes"]
     extra = [] if "--landmarks" in args else ["--landmarks", str(la)]
+    args = [str(la) if a == "REST" else a for a in args]
     r = _run("--blend", str(case["blend"]), "--video", str(va), *extra, *args, "--out", str(out))
     assert r.returncode == 2
     assert message in r.stderr and "Traceback" not in r.stderr

@@ -138,6 +138,40 @@ def test_marked_neutral_frames_are_marked_from_the_playhead_and_solved_with(take
         bpy.ops.facecap.solve_bake()
 
 
+def test_a_rest_clip_is_the_takes_rest(take, tmp_path):
+    import cv2
+
+    from facecap_addon.settings import capture_settings
+    from solver.session import CaptureSession
+    from solver.take import TakeSource, build_prior
+
+    s = take["scene"].facecap
+    rest = bpy.data.movieclips.load(str(make_video(tmp_path / "rest.mp4", T)))
+    rest_pts = take["pts"][[0] * T]                       # the take's first face, held still
+    scene_io.write_landmark_tracks(rest, np.arange(T), rest_pts)
+    s.rest_clip = rest
+    cv2.setRNGSeed(0)
+    assert bpy.ops.facecap.solve_bake() == {"FINISHED"}
+    assert f"rest from the rest take {rest.name} (" in s.status
+    # the keys are the solver's with that rest take
+    rig = rig_io.rig_from_object(take["obj"], solver_names=scene_io.solve_selection(take["obj"])[1])
+    settings = capture_settings(s, FPS)
+    source = TakeSource.from_arrays(take["pts"], np.arange(T) / FPS, fps=FPS)
+    source.rest_take = TakeSource.from_arrays(scene_io.read_landmark_tracks(rest, T)[1], np.arange(T) / FPS, fps=FPS)
+    cv2.setRNGSeed(0)
+    ref = CaptureSession(rig, take["cam"], build_prior(rig, None, settings), settings).run(source)
+    key = take["obj"].data.shape_keys
+    curves = keyframes.read_shape_key_curves(key.animation_data.action, key)
+    for j, name in enumerate(scene_io.solve_selection(take["obj"])[0]):
+        np.testing.assert_allclose(curves[name][1], ref.weights[:, j], atol=1e-4)
+    s.neutral_frames = "1-2"
+    with pytest.raises(RuntimeError, match="Neutral Frames mark this clip's own rest"):
+        bpy.ops.facecap.solve_bake()
+    s.neutral_frames, s.rest_clip = "", take["clip"]
+    with pytest.raises(RuntimeError, match="is the clip being solved"):
+        bpy.ops.facecap.solve_bake()
+
+
 def test_match_scene_asks_then_sets_rate_and_range(take):
     scene = take["scene"]
     assert scene.render.fps == 24                                      # loading did not change it

@@ -304,3 +304,28 @@ def test_solve_picks_up_the_landmark_file_in_an_obj_set_folder(setup, capsys, mo
     lines = [line for line in out.splitlines() if "vertex_indices.json" in line]
     assert len(lines) == 1 and lines[0].startswith("landmark vertices: "), out
     assert "solved 12 frames" in out
+
+
+def test_solve_takes_the_rest_from_a_rest_take_and_refuses_it_misused(setup, capsys):
+    d, _ = setup
+    rig = Rig.load(d / "rig.npz")
+    rest = np.array([project(rig.neutral[rig.landmark_vertices], cv2.Rodrigues(FRONTAL)[0].ravel(),
+                             np.array([0.5, 0, 55.0]), K) for _ in range(8)])
+    write_landmarks_csv(d / "rest.csv", LandmarkTrack(np.arange(8), np.arange(8) / 30, rest, 640, 480))
+    assert main(solve_args(d, "--rest-take", str(d / "rest.csv"), "--rest-frames", "0-5", "--no-quality")) == 0
+    out = capsys.readouterr().out
+    assert f"the performer's rest from the rest take {d / 'rest.csv'} (marked frames)" in out
+    assert "--rest-frames to mark it" in out and (d / "w.csv").exists()
+    for extra, match in [(["--rest-frames", "0-5"], "--rest-frames marks the rest take's frames"),
+                         (["--rest-take", str(d / "rest.csv"), "--neutral-frames", "0"], "give one of them"),
+                         (["--rest-take", str(d / "nope.csv")], "not found"),
+                         (["--rest-take", str(d / "rest.csv"), "--neutral-calibration", "off"],
+                          "neutral calibration is off"),
+                         (["--rest-take", str(d / "rest.csv"), "--rest-frames", "100"],
+                          "none of the frames marked neutral (100)")]:
+        err = run_error(capsys, solve_args(d, *extra, out="x.csv"))
+        assert match in err, err
+        assert not (d / "x.csv").exists()
+    # no output may replace the rest take
+    err = run_error(capsys, solve_args(d, "--rest-take", str(d / "rest.csv"), out="rest.csv"))
+    assert "rest.csv" in err

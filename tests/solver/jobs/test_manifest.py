@@ -66,6 +66,12 @@ def test_csv_manifest_lists_and_options(folder):
     ({}, "take 1", "video"),
     ({"landmarks": "takes/t00.csv", "neutral_frames": "0-x"}, "take 1 (t00)", "neutral_frames"),
     ({"landmarks": "takes/t00.csv", "neutral_frames": {"a": 1}}, "take 1 (t00)", "neutral_frames"),
+    ({"landmarks": "takes/t00.csv", "rest_take": "takes/none.csv"}, "take 1 (t00)", "rest_take"),
+    ({"landmarks": "takes/t00.csv", "rest_take": "takes/t01.csv", "neutral_frames": [0]}, "take 1 (t00)",
+     "rest_take"),
+    ({"landmarks": "takes/t00.csv", "rest_frames": [0]}, "take 1 (t00)", "rest_frames"),
+    ({"landmarks": "takes/t00.csv", "rest_take": "takes/t01.csv", "rest_frames": "0-x"}, "take 1 (t00)",
+     "rest_frames"),
 ])
 def test_bad_entry_is_one_line_naming_take_and_field(folder, take, where, field_name):
     path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"}, "takes": [take]})
@@ -128,3 +134,19 @@ def test_marked_neutral_frames_reach_the_solve(folder):
     argv = solve_argv(b, b.rigs[0], folder / "w.csv")
     assert argv[argv.index("--neutral-frames") + 1] == "0-15, 40"
     assert "--neutral-frames" in batch_argv(a, folder)
+
+
+def test_a_rest_take_reaches_the_solve_and_decides_the_outputs(folder):
+    """A take's ``rest_take`` and ``rest_frames`` go to its solve and the batch as --rest-take and
+    --rest-frames; the rest take is an input (its change makes the outputs stale)."""
+    from facecap_addon.batch_manifest import batch_argv
+    from solver.commands.manifest_cmd import solve_argv
+
+    path = _write(folder, {"defaults": {"rigs": _rigs(), "prior": "ridge"}, "takes": [
+        {"landmarks": "takes/t00.csv", "rest_take": "takes/t01.csv", "rest_frames": [0, 1, 2]}]})
+    job = load_manifest(path).jobs[0]
+    rest = (folder / "takes" / "t01.csv").resolve()
+    assert (job.rest_take, job.rest_frames) == (rest, "0,1,2") and rest in job.input_paths()
+    for argv in (solve_argv(job, job.rigs[0], folder / "w.csv"), batch_argv(job, folder)):
+        assert argv[argv.index("--rest-take") + 1] == str(rest)
+        assert argv[argv.index("--rest-frames") + 1] == "0,1,2"
