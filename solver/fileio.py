@@ -245,6 +245,16 @@ def atomic_save_npz(path, fsync: bool = False, **arrays) -> None:
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 #: Mesh files an OBJ-set folder is read from (:func:`solver.rig.find_obj_set`).
 OBJ_SUFFIXES = (".obj", ".obj.xz")
+
+
+def obj_stem(name: str) -> str:
+    """A mesh file's name without its :data:`OBJ_SUFFIXES` (any case): ``"jawOpen.OBJ.xz"`` → ``"jawOpen"``."""
+    for suffix in OBJ_SUFFIXES:
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
 #: What facecap reads from an input folder: an image sequence's frames and an OBJ set's meshes
 #: (the folder and its ``expressions/``).
 FOLDER_INPUT_SUFFIXES = IMAGE_EXTENSIONS + OBJ_SUFFIXES

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import InputFileError, OutputFileError
 from .fileio import read_input_json
-from .fileio import OBJ_SUFFIXES, atomic_write_text, atomic_save_npz, read_npz
+from .fileio import OBJ_SUFFIXES, atomic_write_text, atomic_save_npz, obj_stem, read_npz
 from .names import default_region
 
 N_LANDMARKS = 68
@@ -432,13 +432,6 @@ def _all_numbers(tokens: list[str]) -> bool:
     return True
 
 
-def _strip_obj_suffix(name: str) -> str:
-    for suffix in (".obj.xz", ".obj"):
-        if name.lower().endswith(suffix):
-            return name[: -len(suffix)]
-    return name
-
-
 def _obj_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir()
                   if p.is_file() and p.name.lower().endswith(OBJ_SUFFIXES))
@@ -475,7 +468,7 @@ def load_obj_folder(folder: str | os.PathLike, landmark_vertices=None) -> Rig:
                                  f"{neutral_path.name} has {neutral.shape[0]}: all OBJs of a rig "
                                  "need identical topology")
         deltas[k] = verts - neutral
-    names = [_strip_obj_suffix(p.name) for p in expr_paths]
+    names = [obj_stem(p.name) for p in expr_paths]
     rig = Rig(neutral, deltas, names, landmark_vertices, None, fi, fo)
     check_rig_arrays(rig, folder)
     return rig

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FacecapError, InputFileError
-from ..fileio import read_input_json
+from ..fileio import obj_stem, read_input_json
 from .evaluate import Correspondences
 
 
@@ -85,14 +85,6 @@ class MeshTake:
 _DIGITS = re.compile(r"(\d+)(?!.*\d)")
 
 
-def _stem(path: Path) -> str:
-    name = path.name
-    for suffix in (".obj.xz", ".obj"):
-        if name.lower().endswith(suffix):
-            return name[: -len(suffix)]
-    return path.stem
-
-
 def read_meshes(path: str | Path, frame: int | None = None) -> MeshTake:
     """Ground-truth OBJ(s): a file or a folder of ``*.obj`` / ``*.obj.xz`` (see the module docstring)."""
     from ..rig import read_obj
@@ -109,7 +101,7 @@ def read_meshes(path: str | Path, frame: int | None = None) -> MeshTake:
         raise InputFileError(f"{path}: ground-truth mesh not found (give an OBJ or a folder of OBJs)")
     frames = []
     for p in files:
-        m = _DIGITS.search(_stem(p))
+        m = _DIGITS.search(obj_stem(p.name))
         if len(files) == 1 and frame is not None:
             frames.append(int(frame))
         elif m:
@@ -129,7 +121,7 @@ def read_meshes(path: str | Path, frame: int | None = None) -> MeshTake:
                                  "give meshes of one topology per folder")
         verts.append(v)
     order = np.argsort(frames)
-    return MeshTake(np.asarray(frames)[order], [_stem(files[i]) for i in order],
+    return MeshTake(np.asarray(frames)[order], [obj_stem(files[i].name) for i in order],
                     [verts[i] for i in order], tris, [str(files[i]) for i in order])
 
 

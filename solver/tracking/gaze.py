@@ -398,7 +398,7 @@ class GazeFilter:
         gap = max(abs(diff - min(max(diff, self.limits[0]), self.limits[1])), abs(rp - lp))
         if gap <= self.disagreement:
             return True, True
-        v = self.verg.x[0] if self.verg.initialized else 0.0
+        v = min(max(self.verg.x[0], self.limits[0]), self.limits[1]) if self.verg.initialized else 0.0
         cy, cp = self.conj.x
         far_r = math.hypot(ry - 0.5 * v - cy, rp - cp)
         far_l = math.hypot(ly + 0.5 * v - cy, lp - cp)
