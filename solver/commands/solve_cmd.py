@@ -15,7 +15,9 @@ shapes mapped to ARKit channels, head pose in the app's signs, rows resampled at
 app's 60 per second, ``--llf-fps`` to choose another rate or ``source``; see
 :func:`solver.retarget.livelink.write_livelink_csv`). Without ``--camera`` the intrinsics are guessed from the image
 size (of the video, or the ``# width=… height=…`` line of the landmark CSV); a camera calibrated at
-another resolution is rescaled to the take's.
+another resolution is rescaled to the take's. ``--rest-take REST`` takes the performer's rest from
+another take (a landmark file or a video of the same performer, detector and camera) instead of
+finding it in this one: for a take that never rests (:attr:`solver.take.TakeSource.rest_take`).
 """
 
 from __future__ import annotations
