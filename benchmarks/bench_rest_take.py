@@ -130,8 +130,8 @@ def run(args) -> int:
                 S, said = solve(det, *clips["never_rests"], rest, data, prior, folder, names, tag.replace(" ", "_"))
                 cells = [det, tag, said]
                 for seg, a, b, shapes in SEGMENTS:
-                    cells.append(" ".join(f"{s} {shape_median(S, names, s, a, b):.2f}/{shape_median(W, names, s, a, b):.2f}"
-                                          for s in shapes))
+                    cells.append(" ".join(f"{s} {shape_median(S, names, s, a, b):.2f}/"
+                                          f"{shape_median(W, names, s, a, b):.2f}" for s in shapes))
                 cells.append(f"{np.nanmean(np.abs(S - W)):.3f}")
                 take_rows.append(cells)
                 C, _ = solve(det, *clips["control"], rest, data, prior, folder, names, tag.replace(" ", "_"))

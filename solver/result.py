@@ -116,7 +116,8 @@ class TakeResult:
         if self.rest_take_frames is not None:
             if not len(self.rest_take_frames) or self.neutral_source.endswith("(marked frames)"):
                 return self.neutral_source
-            return f"{self.neutral_source}, at rest in its {frames} {format_frame_list(self.rest_take_frames + first_frame)}"
+            shown = format_frame_list(self.rest_take_frames + first_frame)
+            return f"{self.neutral_source}, at rest in its {frames} {shown}"
         if self.rest_frames is None or not len(self.rest_frames) or self.neutral_source == "marked frames":
             return self.neutral_source
         return f"{self.neutral_source}, at rest in {frames} {format_frame_list(self.rest_frames + first_frame)}"
