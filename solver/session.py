@@ -105,23 +105,16 @@ class CaptureSession:
         settings = self.settings_for(take)
         check_rest_take(take, settings)
         take = take.restricted(settings.frame_start, settings.frame_end)
-        screened = self._screened(take)
-        if settings.smoothing == "fixed-interval" and (settings.smooth_landmarks or settings.smooth_pose):
-            # a whole take: gather it, smooth the landmarks both ways (zero lag); the tracker then runs
-            # without its causal filters and the pose is smoothed both ways afterwards (_solve)
-            gathered = []
-            for i, row in enumerate(screened):
-                gathered.append(row)
-                if (i + 1) % chunk == 0:
-                    yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
-            screened = iter(smooth_take_landmarks(gathered, settings) if settings.smooth_landmarks else gathered)
         neutral = settings.calibrates_rest
-        if settings.actor_calibration == "take" or neutral:
-            frames = []
-            for i, row in enumerate(screened):
-                frames.append(row)
-                if (i + 1) % chunk == 0:
-                    yield Progress(i + 1, max(take.total, i + 1), f"landmarks: frame {row[0]}")
+        whole = settings.smoothing == "fixed-interval" and (settings.smooth_landmarks or settings.smooth_pose)
+        if whole or settings.actor_calibration == "take" or neutral:
+            # a whole take: gathered, with fixed-interval smoothing its landmarks smoothed both ways
+            # (zero lag); the tracker then runs without its causal filters and the pose is smoothed
+            # both ways afterwards (_solve)
+            frames = yield from self._gather(take, settings, chunk, "landmarks")
+            screened = iter(frames)
+        else:
+            screened = self._screened(take)     # online: frame by frame as they come
         if settings.actor_calibration == "take":
             # the fit runs in a worker thread so that progress (and cancel) go on meanwhile
             actor, report, warning = yield from threaded_steps(
@@ -238,7 +231,7 @@ class CaptureSession:
                                "of the performer's face at rest")
         offsets, chosen, rest, head = found
         ear = eye_openness(first.landmarks, first.lost)
-        open_level = None if ear is None else open_levels(ear, rest if rest.any() else None)
+        open_level = None if ear is None else open_levels(ear, rest)   # all of it when no frame was at rest
         return offsets, f"the rest take {rest_take.label} ({chosen})", head, open_level, first.frames[rest]
 
     def _camera_for(self, take: TakeSource) -> Camera:

@@ -346,8 +346,8 @@ def _job(e: _Entry, output_dir: Path, kind: str) -> Job:
         raise e.error("output_dir", f"expected a folder path, got {out!r}")
     job = Job(name, e.where, rigs, take_dir, video, landmarks, e.path("camera", d.get("camera")),
               e.path("aam", d.get("aam")), blend, actor, options, tuple(dict.fromkeys(outputs)),
-              _neutral_frames(e, d.get("neutral_frames")), e.path("rest_take", d.get("rest_take"), "any"),
-              _neutral_frames(e, d.get("rest_frames"), "rest_frames"))
+              _frame_list(e, d.get("neutral_frames")), e.path("rest_take", d.get("rest_take"), "any"),
+              _frame_list(e, d.get("rest_frames"), "rest_frames"))
     if job.rest_take is not None and job.neutral_frames is not None:
         raise e.error("rest_take", "'neutral_frames' marks the take's own rest and 'rest_take' takes it from "
                       "another take; give one of them")
@@ -358,9 +358,9 @@ def _job(e: _Entry, output_dir: Path, kind: str) -> Job:
     return job
 
 
-def _neutral_frames(e: _Entry, value, field_name: str = "neutral_frames") -> str | None:
-    """The take's marked neutral frames (or its rest take's: ``field_name``) as flag text (a list of
-    frame numbers or ``"0-15, 240"``)."""
+def _frame_list(e: _Entry, value, field_name: str = "neutral_frames") -> str | None:
+    """A take's frame list field (its neutral frames, its rest take's ``rest_frames``) as flag text
+    (a list of frame numbers or ``"0-15, 240"``), checked."""
     from ..options import parse_frame_list
 
     if value is None or value == "":

@@ -84,7 +84,12 @@ def test_a_take_that_never_rests_keeps_its_opening_expression_with_a_rest_take(s
     assert summary.startswith("the rest take rest.csv (") and "at rest in its frames" in summary
     assert not len(rest.rest_frames) and rest.rest_mask() is None
     assert len(rest.rest_take_frames) and set(rest.rest_take_frames) <= set(range(len(rest_pts)))
-    assert rest.rest_open_level is None or rest.rest_open_level.shape == (2,)
+    # the open eyes a blink drops from are the rest take's
+    from solver.tracking.gaze import eye_openness, open_levels
+
+    at_rest = np.isin(np.arange(len(rest_pts)), rest.rest_take_frames)
+    np.testing.assert_allclose(rest.rest_open_level, open_levels(eye_openness(rest_pts, np.zeros(40, bool)), at_rest),
+                               rtol=0.01)   # the take's own: 5–11 % off
 
 
 def test_marked_frames_of_the_rest_take_are_its_rest(scene):
